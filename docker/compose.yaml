@@ -20,7 +20,7 @@ services:
     command: >
       ros2 run warehouse_sim sim_node --ros-args
       --params-file /ws/ros2_ws/src/warehouse_sim/config/sim.yaml
-      -p scenario_file:=/ws/ros2_ws/src/warehouse_sim/scenarios/aisle_2_blocked.yaml
+      -p scenario_file:=/ws/ros2_ws/src/warehouse_bringup/scenarios/aisle_2_blocked.yaml
   mobile_1_detector:
     <<: *node
     command: ros2 run warehouse_sim detector_node --ros-args -r __ns:=/mobile_1 -r __node:=conflict_detector

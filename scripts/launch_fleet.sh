@@ -2,7 +2,7 @@
 # Start a planner, a simulator (if warehouse_sim is installed) and every robot of a fleet file,
 # each as its own process; Ctrl-C stops them all cleanly (robots first, then sim and planner).
 #   scripts/launch_fleet.sh FLEET.yaml [--log-dir DIR] [--dry-run] [--grace SECONDS]
-# Example fleet: ros2_ws/src/help_agent/config/fleet_demo.yaml
+# Example fleet: ros2_ws/src/warehouse_bringup/config/fleet_demo.yaml
 set -eo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 if [ $# -lt 1 ] || [ "$1" = "-h" ] || [ "$1" = "--help" ]; then
@@ -10,4 +10,4 @@ if [ $# -lt 1 ] || [ "$1" = "-h" ] || [ "$1" = "--help" ]; then
 fi
 # shellcheck disable=SC1091
 source "$root/scripts/env.sh"
-exec python -m help_agent.fleet "$@"
+exec python -m warehouse_bringup.fleet "$@"

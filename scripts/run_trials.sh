@@ -12,4 +12,4 @@ source "$ROOT/scripts/env.sh"
 set -u
 # A domain of its own so that the experiment does not talk to other ROS graphs on this machine.
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( 120 + $$ % 100 ))}"
-exec python -m warehouse_sim.trial_runner "$@"
+exec python -m warehouse_experiments.exp2.trial_runner "$@"

@@ -128,8 +128,8 @@ mapfile -t build_inputs < <(cd "$ROOT" && find ros2_ws/src \( -name package.xml 
   -not -path '*/build/*' | sort)
 build_inputs=("${build_inputs[@]/#/$ROOT/}")
 list_file=$(mktemp)
-# Also rebuild when a file is added to or removed from config/, launch/ or maps/.
-(cd "$ROOT" && find ros2_ws/src \( -path '*/config/*' -o -path '*/launch/*' -o -path '*/maps/*' \) \
+# Also rebuild when a file is added to or removed from config/, launch/, maps/, scenarios/ or data/.
+(cd "$ROOT" && find ros2_ws/src \( -path '*/config/*' -o -path '*/launch/*' -o -path '*/maps/*' -o -path '*/scenarios/*' -o -path '*/data/*' \) \
   -not -path '*/__pycache__*' | sort) > "$list_file"
 if ! stamp_ok colcon "${build_inputs[@]}" "$list_file" || [ ! -f "$ROOT/ros2_ws/install/local_setup.bash" ]; then
   log "building ros2_ws with colcon"

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from help_agent import fleet as fleet_launch
+from warehouse_bringup import fleet as fleet_launch
 
 ROS2 = [sys.executable, "-m", "ros2_lite"]
 CONFLICT = ("{conflict_id: cli-1, robot_id: picker_1, description: 'A pallet blocks the aisle',"

@@ -14,8 +14,6 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
-        (f"share/{PACKAGE}/launch", glob("launch/*.py")),
-        (f"share/{PACKAGE}/scenarios", glob("scenarios/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -30,7 +28,6 @@ setup(
         "console_scripts": [
             "sim_node = warehouse_sim.sim_node:main",
             "detector_node = warehouse_sim.detector_node:main",
-            "trial_runner = warehouse_sim.trial_runner:main",
         ],
     },
 )

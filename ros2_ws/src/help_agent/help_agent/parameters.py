@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from help_agent import names
+from help_common import names
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
     "robot_id": ("", "robot id; must equal the namespace ('' = the namespace)"),

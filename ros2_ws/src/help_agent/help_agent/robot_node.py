@@ -6,7 +6,7 @@ steps, meaning check). Run one node per robot, named ``help_agent``, in the robo
 
     python -m help_agent.robot_node --ros-args -r __ns:=/forklift_1 --params-file robot.yaml
 
-Topics (names from ``help_agent.names``; QoS from ``help_agent.qos``):
+Topics (names from ``help_common.names``; QoS from ``help_common.qos``):
 
 =========================== ===== ===================== =========================================
 topic                       dir   type                  QoS
@@ -73,7 +73,8 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from help_agent import names, planning
+from help_agent import planning
+from help_common import names
 from help_agent.parameters import PARAMETERS, READ_ONLY_PARAMS, REASONER_PARAMS, RESET_PARAMS
 from help_agent.protocol import (
     STRATEGIES,
@@ -88,7 +89,7 @@ from help_agent.protocol import (
     SessionConfig,
     SessionEvent,
 )
-from help_agent.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS, WORLD_QOS
+from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS, WORLD_QOS
 from help_agent.reasoning import (
     BACKENDS,
     ConflictInfo,

@@ -26,8 +26,9 @@ pytest.importorskip("rclpy")
 from help_msgs.msg import HelpAck, HelpConfirmation, HelpOffer  # noqa: E402
 from help_msgs.srv import PlanPath  # noqa: E402
 
-from help_agent import names, planning  # noqa: E402
-from help_agent.fleet_client import FleetClient  # noqa: E402
+from help_agent import planning
+from help_common import names  # noqa: E402
+from warehouse_experiments.harness.fleet_client import FleetClient  # noqa: E402
 from help_agent.protocol import Offer, rank_offers  # noqa: E402
 from stl_planner import planner as stl_plan  # noqa: E402
 from stl_planner.gridmap import GridMap, default_map_path  # noqa: E402

@@ -16,7 +16,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from help_agent.fleet_client import FleetClient  # noqa: E402
+from warehouse_experiments.harness.fleet_client import FleetClient  # noqa: E402
 
 ROBOTS = {
     "np_picker": ["-p", "robot_type:=mobile_picker", "-p",

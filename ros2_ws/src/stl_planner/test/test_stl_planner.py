@@ -8,7 +8,7 @@ import random
 import pytest
 
 from stl_planner import planner as planner_module
-from stl_planner.benchmark import make_instance
+from warehouse_experiments.bench.planner import make_instance
 from stl_planner.encodings import EncodingResult, Problem
 from stl_planner.encodings.compact import solve_compact
 from stl_planner.encodings.general import solve_general

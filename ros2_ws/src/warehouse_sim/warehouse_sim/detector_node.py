@@ -25,11 +25,11 @@ from rclpy.qos import (
 )
 from sensor_msgs.msg import CameraInfo, Image
 
-from help_agent import names
+from help_common import names
 from warehouse_sim.camera import CameraGeometry
 from warehouse_sim.conflict_tracker import ConflictTracker
 from warehouse_sim.detector import ConflictReport, OpenCVDetector
-from warehouse_sim.node_main import spin_node
+from help_common.node_main import spin_node
 from warehouse_sim.world import Cell, heading_from_plan
 
 WORLD_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,

@@ -39,9 +39,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import SetBool, Trigger
 
-from help_agent import names
+from help_common import names
 from warehouse_sim.camera import CameraGeometry, render_robot_view
-from warehouse_sim.node_main import spin_node
+from help_common.node_main import spin_node
 from warehouse_sim.scenario import Scenario, ScenarioError, Simulation, load_gridmap
 from warehouse_sim.world import WorldError
 

@@ -1,0 +1,140 @@
+"""Fleet file checks, launcher command lines, clean Ctrl-C stop, and the launch files."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import py_compile
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from warehouse_bringup import fleet
+
+PACKAGE = Path(__file__).resolve().parents[1]
+ROOT = PACKAGE.parents[2]
+DEMO = PACKAGE / "config" / "fleet_demo.yaml"
+
+
+def test_demo_fleet_is_valid_and_has_a_blocked_picker_and_three_forklifts():
+    demo = fleet.load_fleet(DEMO)
+    types = [r["robot_type"] for r in demo.robots]
+    assert types.count("forklift") >= 3 and "mobile_picker" in types
+    # the pallet blocks mobile_1's way to its task: aisle 2 between (7, 0) and shelf_d (7, 6)
+    assert demo.simulator["scenario"]["pallets"] == [{"id": "blocker", "cell": [7, 4]}]
+    picker = next(r for r in demo.robots if r["id"] == "mobile_1")
+    assert picker["start_cell"] == [7, 0] and picker["tasks"] == ["F(shelf_d)"]
+    robots = fleet.scenario_robots(demo)
+    assert {"id": "mobile_1", "type": "mobile_picker", "start": [7, 0],
+            "capabilities": "can navigate; cannot lift pallets"} in robots
+
+
+def test_fleet_errors_are_readable():
+    with pytest.raises(fleet.FleetError, match="non-empty list"):
+        fleet.fleet_from_dict({"robots": []})
+    with pytest.raises(fleet.FleetError, match="appears twice"):
+        fleet.fleet_from_dict({"robots": [{"id": "a"}, {"id": "a"}]})
+    with pytest.raises(fleet.FleetError, match="unknown parameters \\['speed'\\]"):
+        fleet.fleet_from_dict({"robots": [{"id": "a", "speed": 3}]})
+    with pytest.raises(fleet.FleetError, match="single namespace segment"):
+        fleet.fleet_from_dict({"robots": [{"id": "a/b"}]})
+    with pytest.raises(fleet.FleetError, match="cannot read"):
+        fleet.load_fleet("/nonexistent/fleet.yaml")
+
+
+def test_processes_give_every_robot_its_namespace_and_parameters(tmp_path):
+    spec = fleet.fleet_from_dict({
+        "planner": {"enabled": False},
+        "simulator": {"enabled": False},
+        "defaults": {"strategy": "closest"},
+        "robots": [{"id": "f1", "start_cell": [0, 9], "tasks": ["F[0,30](dock_west)"],
+                    "capabilities": "can navigate; can lift pallets"},
+                   {"id": "m1", "tasks": []}],
+    })
+    procs = fleet.processes(spec, python="python", scenario_dir=str(tmp_path))
+    assert [p.name for p in procs] == ["f1", "m1"]
+    argv = procs[0].argv
+    assert argv[:3] == ["python", "-m", "help_agent.robot_node"]
+    assert "__ns:=/f1" in argv and "__node:=help_agent" in argv
+    assert "strategy:=closest" in argv and "start_cell:=[0, 9]" in argv
+    assert "tasks:=['F[0,30](dock_west)']" in argv
+    assert "capabilities:=can navigate; can lift pallets" in argv
+    assert not any(a.startswith("tasks:=") for a in procs[1].argv)   # [] keeps the default
+    # a parameter value survives the YAML round trip ROS applies to -p values
+    value = next(a for a in argv if a.startswith("tasks:=")).split(":=", 1)[1]
+    assert yaml.safe_load(value) == ["F[0,30](dock_west)"]
+
+
+def test_enabled_true_for_a_missing_module_is_an_error():
+    spec = fleet.fleet_from_dict({"robots": [{"id": "a"}],
+                                  "per_robot_nodes": [{"module": "no_such.module",
+                                                       "enabled": True}]})
+    with pytest.raises(fleet.FleetError, match="cannot be imported"):
+        fleet.processes(spec)
+
+
+def test_launch_fleet_stops_every_process_cleanly_on_ctrl_c(tmp_path):
+    fleet_file = tmp_path / "fleet.yaml"
+    fleet_file.write_text(yaml.safe_dump({
+        "planner": {"enabled": False}, "simulator": {"enabled": False},
+        "robots": [{"id": "fleet_test_a"}, {"id": "fleet_test_b", "robot_type": "mobile_picker",
+                                             "capabilities": "can navigate; cannot lift"}],
+    }))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100))
+    logs = tmp_path / "logs"
+    proc = subprocess.Popen([str(ROOT / "scripts" / "launch_fleet.sh"), str(fleet_file),
+                             "--log-dir", str(logs), "--settle", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            texts = [p.read_text() for p in logs.glob("*.log")] if logs.exists() else []
+            if len(texts) == 2 and all('"event": "started"' in t for t in texts):
+                break
+            time.sleep(0.3)
+        else:
+            pytest.fail("robots did not start: " + repr(texts))
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    pids = [int(p) for p in re.findall(r"started \S+ \(pid (\d+)\)", out)]
+    assert len(pids) == 2 and "[fleet] stopped" in out
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    for log in logs.glob("*.log"):
+        text = log.read_text()
+        assert "Traceback" not in text, text
+
+
+@pytest.mark.parametrize("name", ["robot.launch.py", "fleet.launch.py"])
+def test_launch_files(name):
+    path = PACKAGE / "launch" / name
+    py_compile.compile(str(path), doraise=True)
+    if importlib.util.find_spec("launch") is None or importlib.util.find_spec("launch_ros") is None:
+        pytest.skip("launch/launch_ros are not installed (PyPI wheels); syntax checked only")
+    module_spec = importlib.util.spec_from_file_location(name.replace(".", "_"), path)
+    module = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(module)
+    assert module.generate_launch_description().entities
+
+
+def test_robot_yaml_lists_every_parameter_with_its_default():
+    from help_agent.parameters import PARAMETERS
+
+    data = yaml.safe_load((PACKAGE / "config" / "robot.yaml").read_text())
+    params = data["/**/help_agent"]["ros__parameters"]
+    assert set(params) == set(PARAMETERS) - {"test_drop_confirmations", "test_offer_delay",
+                                             "test_crash_after_offer"}
+    for name, value in params.items():
+        default = PARAMETERS[name][0]
+        if name not in ("robot_type", "start_cell", "tasks"):   # the example's own robot
+            assert value == default, name

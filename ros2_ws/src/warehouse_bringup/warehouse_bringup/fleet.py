@@ -1,0 +1,310 @@
+"""Fleet launcher: a planner, an optional simulator and N robots, each its own process.
+
+``scripts/launch_fleet.sh FLEET.yaml`` runs ``python -m warehouse_bringup.fleet FLEET.yaml``. The fleet
+file (see ``config/fleet_demo.yaml``)::
+
+    planner: {enabled: true, parameters: {}}          # python -m stl_planner.planner_node
+    simulator:                                        # python -m warehouse_sim.sim_node
+      enabled: auto                                   # true | false | auto (= if importable)
+      parameters: {step_period: 0.5}
+      scenario: {pallets: [], events: []}             # inline scenario (robots: the fleet's)
+    per_robot_nodes:                                  # started in every robot's namespace
+      - {module: warehouse_sim.detector_node, name: conflict_detector, enabled: auto,
+         parameters: {backend: opencv}}
+    defaults: {strategy: optimal, llm_backend: template}   # parameters of every robot
+    robots:
+      - {id: mobile_1, robot_type: mobile_picker, capabilities: "...", start_cell: [7, 0],
+         tasks: ["F(shelf_d)"]}
+
+Ctrl-C (or SIGTERM) stops the robots first, then the simulator and the planner: SIGINT, then
+SIGTERM after ``--grace`` seconds, then SIGKILL. Plain Python (no rclpy), so the fleet file
+checks are unit-tested.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from help_common import names
+from help_agent.parameters import PARAMETERS
+
+PLANNER_MODULE = "stl_planner.planner_node"
+SIMULATOR_MODULE = "warehouse_sim.sim_node"
+ROBOT_MODULE = "help_agent.robot_node"
+
+
+class FleetError(ValueError):
+    """The fleet file cannot be used; the message says where and why."""
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """One process of the fleet."""
+
+    name: str
+    argv: list[str]
+    role: str                         # planner | simulator | robot | robot_node
+
+
+@dataclass
+class Fleet:
+    robots: list[dict[str, Any]]
+    planner: dict[str, Any] = field(default_factory=dict)
+    simulator: dict[str, Any] = field(default_factory=dict)
+    per_robot_nodes: list[dict[str, Any]] = field(default_factory=list)
+    source: str = ""
+
+
+def _importable(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def section_enabled(section: dict[str, Any], module: str, what: str) -> bool:
+    value = section.get("enabled", "auto")
+    if value == "auto":
+        return _importable(module)
+    if isinstance(value, bool):
+        if value and not _importable(module):
+            raise FleetError(f"{what} is enabled but {module} cannot be imported")
+        return value
+    raise FleetError(f"{what}.enabled must be true, false or auto, got {value!r}")
+
+
+def load_fleet(path: str | Path) -> Fleet:
+    """Read and check a fleet file."""
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise FleetError(f"cannot read fleet file {path}: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise FleetError(f"{path}: not valid YAML: {exc}") from None
+    return fleet_from_dict(data, source=str(path))
+
+
+def fleet_from_dict(data: Any, source: str = "<fleet>") -> Fleet:
+    """Check a parsed fleet file: known keys, unique valid robot ids, known robot parameters."""
+    if not isinstance(data, dict):
+        raise FleetError(f"{source}: a fleet file is a mapping with a 'robots' list")
+    unknown = set(data) - {"planner", "simulator", "per_robot_nodes", "defaults", "robots",
+                           "map_file"}
+    if unknown:
+        raise FleetError(f"{source}: unknown keys {sorted(unknown)}")
+    defaults = data.get("defaults") or {}
+    if not isinstance(defaults, dict):
+        raise FleetError(f"{source}: 'defaults' must be a mapping of robot parameters")
+    if data.get("map_file"):
+        defaults = {"map_file": data["map_file"], **defaults}
+    robots_in = data.get("robots")
+    if not isinstance(robots_in, list) or not robots_in:
+        raise FleetError(f"{source}: 'robots' must be a non-empty list")
+    robots: list[dict[str, Any]] = []
+    seen: set[str] = set()
+    for i, entry in enumerate(robots_in):
+        if not isinstance(entry, dict) or "id" not in entry:
+            raise FleetError(f"{source}: robots[{i}] needs an 'id'")
+        robot_id = str(entry["id"])
+        try:
+            names.robot_topic(robot_id, names.STATE)
+        except ValueError as exc:
+            raise FleetError(f"{source}: robots[{i}]: {exc}") from None
+        if robot_id in seen:
+            raise FleetError(f"{source}: robot id {robot_id!r} appears twice")
+        seen.add(robot_id)
+        params = {**defaults, **{k: v for k, v in entry.items() if k != "id"}}
+        bad = sorted(set(params) - set(PARAMETERS))
+        if bad:
+            raise FleetError(f"{source}: robot {robot_id}: unknown parameters {bad}; known: "
+                             f"{', '.join(sorted(PARAMETERS))}")
+        robots.append({"id": robot_id, **params})
+    sections = {}
+    for key in ("planner", "simulator"):
+        section = data.get(key) or {}
+        if not isinstance(section, dict):
+            raise FleetError(f"{source}: '{key}' must be a mapping")
+        sections[key] = section
+    extra = data.get("per_robot_nodes") or []
+    if not isinstance(extra, list) or not all(isinstance(e, dict) and "module" in e
+                                              for e in extra):
+        raise FleetError(f"{source}: 'per_robot_nodes' must be a list of {{module: ...}}")
+    return Fleet(robots, sections["planner"], sections["simulator"], extra, source)
+
+
+def _ros_value(value: Any) -> str:
+    """A parameter value as ``-p name:=value`` text (YAML flow style)."""
+    return yaml.safe_dump(value, default_flow_style=True, width=10_000).strip().removesuffix(
+        "\n...").strip()
+
+
+def _param_args(params: dict[str, Any]) -> list[str]:
+    args: list[str] = []
+    for key, value in params.items():
+        if value is None or (isinstance(value, list) and not value):
+            continue                               # an empty list has no ROS type; keep default
+        args += ["-p", f"{key}:={_ros_value(value)}"]
+    return args
+
+
+def scenario_robots(fleet: Fleet) -> list[dict[str, Any]]:
+    """The fleet's robots as simulator scenario entries (so they exist from step 0)."""
+    out = []
+    for robot in fleet.robots:
+        entry: dict[str, Any] = {"id": robot["id"],
+                                 "type": robot.get("robot_type", PARAMETERS["robot_type"][0]),
+                                 "start": list(robot.get("start_cell",
+                                                         PARAMETERS["start_cell"][0]))}
+        entry["capabilities"] = robot.get("capabilities", PARAMETERS["capabilities"][0])
+        out.append(entry)
+    return out
+
+
+def processes(fleet: Fleet, *, python: str = sys.executable,
+              scenario_dir: str | None = None) -> list[ProcessSpec]:
+    """Command lines of every process, in start order (planner, simulator, robots)."""
+    specs: list[ProcessSpec] = []
+    if section_enabled(fleet.planner, PLANNER_MODULE, "planner"):
+        specs.append(ProcessSpec("planner", [
+            python, "-m", PLANNER_MODULE, "--ros-args", "-r",
+            f"__ns:=/{names.PLANNER_NAMESPACE}", *_param_args(fleet.planner.get("parameters")
+                                                               or {})], "planner"))
+    if section_enabled(fleet.simulator, SIMULATOR_MODULE, "simulator"):
+        params = dict(fleet.simulator.get("parameters") or {})
+        scenario = fleet.simulator.get("scenario")
+        if scenario is not None:
+            if not isinstance(scenario, dict):
+                raise FleetError(f"{fleet.source}: simulator.scenario must be a mapping")
+            scenario = {**scenario, "robots": scenario.get("robots") or scenario_robots(fleet)}
+            folder = Path(scenario_dir or tempfile.gettempdir())
+            folder.mkdir(parents=True, exist_ok=True)
+            target = folder / f"fleet_scenario_{os.getpid()}.yaml"
+            target.write_text(yaml.safe_dump(scenario, sort_keys=False), encoding="utf-8")
+            params["scenario_file"] = str(target)
+        params.setdefault("robots", [r["id"] for r in fleet.robots])
+        specs.append(ProcessSpec("simulator", [python, "-m", SIMULATOR_MODULE, "--ros-args",
+                                               *_param_args(params)], "simulator"))
+    for robot in fleet.robots:
+        params = {k: v for k, v in robot.items() if k != "id"}
+        specs.append(ProcessSpec(robot["id"], [
+            python, "-m", ROBOT_MODULE, "--ros-args", "-r", f"__ns:=/{robot['id']}",
+            "-r", f"__node:={names.ROBOT_NODE_NAME}", *_param_args(params)], "robot"))
+        for extra in fleet.per_robot_nodes:
+            module = str(extra["module"])
+            if not section_enabled(extra, module, f"per_robot_nodes {module}"):
+                continue
+            node_args = ["-r", f"__node:={extra['name']}"] if extra.get("name") else []
+            extra_params = dict(extra.get("parameters") or {})
+            specs.append(ProcessSpec(f"{robot['id']}/{module.rsplit('.', 1)[-1]}", [
+                python, "-m", module, "--ros-args", "-r", f"__ns:=/{robot['id']}",
+                *node_args, *_param_args(extra_params)], "robot_node"))
+    return specs
+
+
+def stop_processes(running: Sequence[tuple[ProcessSpec, subprocess.Popen]], *,
+                   grace: float = 5.0) -> None:
+    """Stop a fleet's processes: robots first, then the simulator and the planner; SIGINT,
+    then SIGTERM after ``grace`` seconds, then SIGKILL."""
+    rank = {"robot_node": 0, "robot": 1, "simulator": 2, "planner": 3}
+    order = sorted(running, key=lambda sp: rank.get(sp[0].role, 0))
+    for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 1.0)):
+        alive = [p for _, p in order if p.poll() is None]
+        if not alive:
+            break
+        for proc in alive:
+            try:
+                proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+            time.sleep(0.05)
+
+
+def run(specs: Sequence[ProcessSpec], *, log_dir: Path | None = None, grace: float = 5.0,
+        settle: float = 0.0) -> int:
+    """Start every process, wait for Ctrl-C/SIGTERM, stop them in reverse order."""
+    stop = {"flag": False}
+
+    def on_signal(signum, frame) -> None:  # noqa: ARG001
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    running: list[tuple[ProcessSpec, subprocess.Popen]] = []
+    files = []
+    try:
+        for spec in specs:
+            if stop["flag"]:
+                break
+            out = None
+            if log_dir is not None:
+                log_dir.mkdir(parents=True, exist_ok=True)
+                out = open(log_dir / f"{spec.name.replace('/', '.')}.log", "w")
+                files.append(out)
+            # own session: a terminal Ctrl-C reaches only this supervisor, which stops the
+            # fleet in order instead of every process at once
+            proc = subprocess.Popen(spec.argv, stdout=out,
+                                    stderr=subprocess.STDOUT if out else None,
+                                    start_new_session=True)
+            running.append((spec, proc))
+            print(f"[fleet] started {spec.name} (pid {proc.pid})", flush=True)
+            if spec.role in ("planner", "simulator") and settle:
+                time.sleep(settle)
+        while not stop["flag"]:
+            time.sleep(0.2)
+            for spec, proc in running:
+                code = proc.poll()
+                if code is not None and not getattr(proc, "_reported", False):
+                    proc._reported = True  # type: ignore[attr-defined]
+                    print(f"[fleet] {spec.name} exited with code {code}", flush=True)
+    finally:
+        stop_processes(running, grace=grace)
+        for f in files:
+            f.close()
+        print("[fleet] stopped", flush=True)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="launch_fleet.sh",
+                                 description="Start a planner, a simulator and N robot nodes.")
+    ap.add_argument("fleet", help="fleet YAML (see warehouse_bringup/config/fleet_demo.yaml)")
+    ap.add_argument("--dry-run", action="store_true", help="print the commands and exit")
+    ap.add_argument("--log-dir", type=Path, default=None,
+                    help="write each process's output to DIR/<name>.log (default: terminal)")
+    ap.add_argument("--grace", type=float, default=5.0,
+                    help="seconds each process gets to stop after SIGINT")
+    ap.add_argument("--settle", type=float, default=1.0,
+                    help="seconds to wait after starting the planner and the simulator")
+    args = ap.parse_args(argv)
+    try:
+        fleet = load_fleet(args.fleet)
+        specs = processes(fleet, scenario_dir=str(args.log_dir or tempfile.gettempdir()))
+    except FleetError as exc:
+        print(f"launch_fleet: {exc}", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        for spec in specs:
+            print(" ".join(shlex.quote(a) for a in spec.argv))
+        return 0
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return run(specs, log_dir=args.log_dir, grace=args.grace, settle=args.settle)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""bench of the warehouse experiments."""

@@ -1,0 +1,158 @@
+"""Benchmark: request -> confirmation latency of the help protocol over DDS.
+
+Starts a planner node, one requester and ``--helpers`` forklifts (each its own process, private
+ROS_DOMAIN_ID), then per backend and round: reset every robot, report a pallet at x_c to the
+requester, and time (on the client's clock, from message receipt)
+
+* conflict -> request    (the requester's need-help reasoning),
+* request  -> ACCEPT     (the request -> confirmation latency: offers reasoned, planned, ranked),
+* request  -> COMMITTED  (the winner's acknowledgement).
+
+It also reports the mean time per helper spent in reasoning (``llm`` events) and in the planner
+(``planned`` events). Run: ``scripts/bench_help_latency [--backend both] [--rounds 3]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from warehouse_bringup import fleet as fleet_file
+
+X_C = (7, 4)
+REQUESTER = "mobile_1"
+HELPER_CELLS = [(0, 9), (14, 9), (14, 0), (0, 0), (4, 8), (10, 1), (12, 8), (2, 1)]
+HELPER_TASKS = ["F(dock_west)", "", "F(dock_north)", "", "F(staging_west)", "", "", ""]
+
+
+def fleet_spec(helpers: int, horizon: int, llm_threads: int) -> dict:
+    robots = [{"id": REQUESTER, "robot_type": "mobile_picker", "start_cell": [7, 3],
+               "capabilities": "can navigate; cannot lift pallets"}]
+    for i in range(helpers):
+        cell = HELPER_CELLS[i % len(HELPER_CELLS)]
+        entry = {"id": f"forklift_{i + 1}", "robot_type": "forklift", "start_cell": list(cell),
+                 "capabilities": "can navigate; can lift pallets"}
+        if HELPER_TASKS[i % len(HELPER_TASKS)]:
+            entry["tasks"] = [HELPER_TASKS[i % len(HELPER_TASKS)]]
+        robots.append(entry)
+    return {"planner": {"enabled": True}, "simulator": {"enabled": False},
+            "defaults": {"bidding_window": 300.0, "horizon": horizon, "max_attempts": 1,
+                         "planner_timeout": 300.0, "plan_time_limit": 120.0,
+                         "llm_threads": llm_threads},
+            "robots": robots}
+
+
+def _stats(values: Sequence[float]) -> str:
+    if not values:
+        return "n/a"
+    mean = statistics.fmean(values)
+    sd = statistics.stdev(values) if len(values) > 1 else 0.0
+    return f"{mean:7.2f} ± {sd:5.2f}  (min {min(values):.2f}, max {max(values):.2f})"
+
+
+def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float) -> dict:
+    client.reset_all()
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    client.raise_conflict(REQUESTER, conflict_id, X_C)
+    request = client.request_of(REQUESTER, timeout=timeout)
+    rid = request.request_id
+    ack = client.committed(rid, timeout=timeout)
+    t_req = client.first_time("requests", lambda m: m.request_id == rid)
+    t_acc = client.first_time("confirmations",
+                              lambda m: m.request_id == rid and m.decision == 1)
+    t_com = client.first_time("acks", lambda m: m.request_id == rid and m.result == 1)
+    client.wait_for(lambda: len(client.answers(rid)) == len(helper_ids), 30, "every answer")
+    answers = client.answers(rid)
+    llm = [e["seconds"] for e in client.events
+           if e.get("event") == "llm" and e.get("robot") in helper_ids and "seconds" in e]
+    plan = [e["seconds"] for e in client.events
+            if e.get("event") == "planned" and e.get("robot") in helper_ids
+            and str(e.get("what", "")).startswith("offer")]
+    sources = sorted({o.stl_source for o in answers.values() if o.can_help})
+    return {"conflict_to_request": t_req - t0, "request_to_accept": t_acc - t_req,
+            "request_to_committed": t_com - t_req, "winner": ack.helper_id,
+            "offers": sum(o.can_help for o in answers.values()), "llm_seconds": llm,
+            "plan_seconds": plan, "stl_sources": sources}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="bench_help_latency", description=__doc__.split("\n")[0])
+    ap.add_argument("--backend", choices=["template", "llm", "both"], default="both")
+    ap.add_argument("--helpers", type=int, default=6)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--horizon", type=int, default=30)
+    ap.add_argument("--llm-threads", type=int, default=1,
+                    help="llama.cpp threads per robot (robots reason in parallel)")
+    ap.add_argument("--timeout", type=float, default=600.0, help="per round (s)")
+    ap.add_argument("--json", type=Path, default=None, help="also write the results here")
+    args = ap.parse_args(argv)
+    backends = ["template", "llm"] if args.backend == "both" else [args.backend]
+
+    from warehouse_experiments.harness.fleet_client import FleetClient
+
+    spec = fleet_file.fleet_from_dict(fleet_spec(args.helpers, args.horizon, args.llm_threads))
+    domain = 1 + (os.getpid() + 37) % 100
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    logs = Path(tempfile.mkdtemp(prefix="bench_help_latency_"))
+    procs = []
+    for p in fleet_file.processes(spec):
+        out = (logs / f"{p.name}.log").open("w")
+        procs.append(subprocess.Popen(p.argv, env=env, stdout=out, stderr=subprocess.STDOUT))
+    helper_ids = [r["id"] for r in spec.robots if r["id"] != REQUESTER]
+    robots = [r["id"] for r in spec.robots]
+    client = FleetClient(robots, domain_id=domain, node_name="bench_help_latency")
+    results: dict[str, list[dict]] = {}
+    try:
+        client.wait_for_robots(timeout=120)
+        time.sleep(2.0)
+        for backend in backends:
+            for robot in robots:
+                client.set_params(robot, llm_backend=backend)
+            fallbacks = [e for e in client.events if e.get("event") == "backend_fallback"]
+            if fallbacks:
+                print(f"{backend}: backend unavailable: {fallbacks[0].get('error')}")
+                continue
+            results[backend] = []
+            for k in range(args.rounds + 1):          # round 0 warms caches, not reported
+                r = run_round(client, helper_ids, f"bench-{backend}-{k}", args.timeout)
+                if k:
+                    results[backend].append(r)
+                print(f"{backend} round {k}{' (warm-up)' if not k else ''}: request->ACCEPT "
+                      f"{r['request_to_accept']:.2f} s, winner {r['winner']}, "
+                      f"{r['offers']} offers, STL {','.join(r['stl_sources'])}", flush=True)
+    finally:
+        client.close()
+        for proc in procs:
+            if proc.poll() is None:
+                proc.send_signal(2)
+        for proc in procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    print(f"\nrequest -> confirmation latency, {args.helpers} helpers, horizon {args.horizon}, "
+          f"{args.rounds} rounds (+1 warm-up), {os.cpu_count()} CPU cores; logs in {logs}")
+    for backend, rounds in results.items():
+        print(f"\n[{backend}]")
+        for key in ("conflict_to_request", "request_to_accept", "request_to_committed"):
+            print(f"  {key:22s} {_stats([r[key] for r in rounds])} s")
+        llm = [s for r in rounds for s in r["llm_seconds"]]
+        plan = [s for r in rounds for s in r["plan_seconds"]]
+        print(f"  {'helper LLM call':22s} {_stats(llm)} s  ({len(llm)} calls)")
+        print(f"  {'helper planner call':22s} {_stats(plan)} s  ({len(plan)} calls)")
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+    return 0 if results else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

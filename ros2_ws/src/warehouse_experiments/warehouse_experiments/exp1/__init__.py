@@ -1,0 +1,1 @@
+"""exp1 of the warehouse experiments."""

@@ -1,0 +1,1 @@
+"""exp2 of the warehouse experiments."""

@@ -1,0 +1,508 @@
+"""Experiment 2 through the real nodes: one fleet of processes, many seeded trials.
+
+``scripts/run_trials.sh --trials 100 --seed S --strategies optimal,closest,first`` starts, each
+as its own process, the planner node, the simulator (stepped by this runner, so every trial is
+reproducible), the mobile picker's conflict detector, and seven robot nodes (``picker_1`` and
+``forklift_1..6``). Per trial it
+
+1. writes the trial's map (the warehouse plus the trial's task regions) and loads the trial's
+   scenario into the simulator (robots at their start cells, the pallet on the help site);
+2. reconfigures every robot through ``set_parameters`` (start cell, tasks, map), which resets
+   it; each robot plans its own tasks through the planner and publishes the plan;
+3. records the protocol, state and conflict topics into an MCAP bag, and steps the simulator
+   once: the picker's camera sees the pallet, its detector reports the conflict, the picker asks
+   for help, the forklifts price offers with their own plans, the picker awards one;
+4. steps the simulator until the pallet has left the help site and the picker reached its goal
+   (or a step limit), and writes the trial record: every offer, each strategy's choice on the
+   same offers, and whether the conflict was cleared.
+
+Robots pass through each other in these trials (``robot_collisions: false``), as in the
+paper's grid world, where each robot plans alone; pallets block. The simulator executes the
+plan of the helper the picker awarded (its strategy is ``optimal``); the other strategies are
+judged on the same recorded offers, which do not depend on the strategy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from warehouse_bringup import fleet as fleet_launch
+from help_common import names
+from help_agent.protocol import Offer
+from stl_planner.gridmap import GridMap, default_map_path
+from warehouse_experiments.exp2 import core as exp2
+
+REQUESTER = "picker_1"
+#: Topics recorded into every trial's bag (plus each robot's inboxes, state and events).
+FLEET_TOPICS = (names.HELP_REQUESTS, names.WORLD_STATE, names.CLOCK)
+PER_ROBOT_TOPICS = (names.OFFERS, names.ACKS, names.CONFIRMATIONS, names.STATE, names.EVENTS)
+
+
+class TrialError(RuntimeError):
+    """A trial could not be carried out; the message says which step failed."""
+
+
+def fleet_spec(n_forklifts: int, *, llm_backend: str, bidding_window: float,
+               horizon: int, map_file: str) -> dict[str, Any]:
+    """The fleet file (warehouse_bringup.fleet format) of the experiment's processes."""
+    robot_ids = [REQUESTER] + [f"forklift_{i}" for i in range(1, n_forklifts + 1)]
+    robots = []
+    for robot_id in robot_ids:
+        picker = robot_id == REQUESTER
+        robots.append({
+            "id": robot_id,
+            "robot_type": "mobile_picker" if picker else "forklift",
+            "capabilities": ("can navigate; cannot lift pallets" if picker
+                             else "can navigate; can lift pallets"),
+            "start_cell": [0, 0],
+            "map_file": map_file,
+        })
+    return {
+        "planner": {"enabled": True, "parameters": {"map_file": map_file,
+                                                     "default_horizon": horizon}},
+        "simulator": {
+            "enabled": True,
+            "parameters": {"autostart": False, "camera_robots": [REQUESTER],
+                           "map_file": map_file},
+        },
+        "per_robot_nodes": [],
+        "defaults": {"strategy": "optimal", "llm_backend": llm_backend,
+                     "bidding_window": bidding_window, "horizon": horizon},
+        "robots": robots,
+    }
+
+
+class FleetProcesses:
+    """The experiment's processes: started together, stopped together (SIGINT, then harder)."""
+
+    def __init__(self, specs: Sequence[fleet_launch.ProcessSpec], log_dir: Path,
+                 env: dict[str, str]) -> None:
+        self.running: list[tuple[fleet_launch.ProcessSpec, subprocess.Popen]] = []
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self._files = []
+        for spec in specs:
+            out = open(log_dir / f"{spec.name.replace('/', '.')}.log", "w")  # noqa: SIM115
+            self._files.append(out)
+            proc = subprocess.Popen(spec.argv, stdout=out, stderr=subprocess.STDOUT, env=env,
+                                    start_new_session=True)
+            self.running.append((spec, proc))
+
+    def dead(self) -> list[str]:
+        """Names of processes that exited."""
+        return [spec.name for spec, proc in self.running if proc.poll() is not None]
+
+    def stop(self, grace: float = 5.0) -> None:
+        fleet_launch.stop_processes(self.running, grace=grace)
+        for f in self._files:
+            f.close()
+
+
+def trial_map_text(grid: GridMap, spec: exp2.TrialSpec) -> str:
+    """The warehouse map plus the trial's task regions, in the stl_planner map format."""
+    regions = {name: [list(c) for c in cells] for name, cells in spec.regions().items()}
+    return grid.with_regions(regions).to_yaml_text()
+
+
+def scenario_text(spec: exp2.TrialSpec, map_path: Path) -> str:
+    """The simulator scenario of a trial: robots at their starts, the pallet on the help site."""
+    robots = [{"id": r.robot_id, "type": r.robot_type, "capabilities": r.capabilities,
+               "start": list(r.start)} for r in [spec.requester, *spec.helpers]]
+    return yaml.safe_dump({
+        "name": f"exp2_seed_{spec.seed}",
+        "map": str(map_path),
+        "robot_collisions": False,
+        "robots": robots,
+        "pallets": [{"id": "blocker", "cell": list(spec.help_site)}],
+    }, sort_keys=False)
+
+
+def offer_record(msg, arrival: int) -> dict[str, Any]:
+    """A HelpOffer as a JSON-able record."""
+    return {
+        "helper": msg.helper_id, "can_help": msg.can_help, "arrival": arrival,
+        "helper_cell": [msg.helper_cell.x, msg.helper_cell.y],
+        "distance_to_conflict": msg.distance_to_conflict,
+        "tau_help": msg.tau_help, "tau_new": msg.tau_new,
+        "orig_makespan": msg.orig_makespan, "new_makespan": msg.new_makespan,
+        "solve_seconds": round(msg.solve_seconds, 4), "plan_status": msg.plan_status,
+        "help_stl": msg.help_stl, "stl_source": msg.stl_source,
+        "help_regions": {r.name: [[c.x, c.y] for c in r.cells] for r in msg.help_regions},
+        "decline_reason": msg.decline_reason, "offer_text": msg.offer_text,
+        "plan": [[c.x, c.y] for c in msg.plan],
+    }
+
+
+def offers_for_selection(records: Sequence[dict]) -> list[Offer]:
+    """Recorded offers as the protocol's selection rules see them."""
+    return [Offer(helper_id=r["helper"], can_help=r["can_help"], tau_help=r["tau_help"],
+                  tau_new=r["tau_new"], helper_cell=tuple(r["helper_cell"]),
+                  distance_to_conflict=r["distance_to_conflict"], arrival=r["arrival"])
+            for r in records]
+
+
+class Experiment:
+    """Drives one running fleet through many trials (see the module docstring)."""
+
+    def __init__(self, out_dir: Path, *, n_forklifts: int = 6, llm_backend: str = "template",
+                 bidding_window: float = 5.0, horizon: int = 50, max_steps: int = 120,
+                 record_bags: bool = True, domain_id: int | None = None,
+                 step_pause: float = 0.01) -> None:
+        self.out_dir = out_dir = out_dir.resolve()   # the nodes run in other directories
+        self.grid = GridMap.load(default_map_path())
+        self.n_forklifts = n_forklifts
+        self.horizon = horizon
+        self.max_steps = max_steps
+        self.record_bags = record_bags
+        self.step_pause = step_pause
+        self.domain_id = domain_id if domain_id is not None else int(
+            os.environ.get("ROS_DOMAIN_ID", "0"))
+        (out_dir / "maps").mkdir(parents=True, exist_ok=True)
+        (out_dir / "logs").mkdir(parents=True, exist_ok=True)
+        base_map = out_dir / "maps" / "base.yaml"
+        base_map.write_text(self.grid.to_yaml_text())
+        fleet = fleet_launch.fleet_from_dict(
+            fleet_spec(n_forklifts, llm_backend=llm_backend, bidding_window=bidding_window,
+                       horizon=horizon, map_file=str(base_map)), "experiment2")
+        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED="1")
+        self.robot_ids = [r["id"] for r in fleet.robots]
+        self.processes = FleetProcesses(
+            fleet_launch.processes(fleet, python=sys.executable,
+                                   scenario_dir=str(out_dir / "maps"))
+            + [self._detector_spec()],
+            out_dir / "logs", env)
+        self.client = None
+        try:
+            self._connect()
+        except BaseException:
+            self.close()
+            raise
+
+    def _detector_spec(self) -> fleet_launch.ProcessSpec:
+        return fleet_launch.ProcessSpec(
+            f"{REQUESTER}/detector_node",
+            [sys.executable, "-m", "warehouse_sim.detector_node", "--ros-args",
+             "-r", f"__ns:=/{REQUESTER}", "-r", "__node:=conflict_detector",
+             "-p", "backend:=opencv"], "robot_node")
+
+    def _connect(self) -> None:
+        from help_msgs.msg import WorldState
+        from rcl_interfaces.srv import SetParameters
+        from std_srvs.srv import Trigger
+
+        from warehouse_experiments.harness.fleet_client import FleetClient
+        from help_common.qos import STATE_QOS
+
+        self.client = FleetClient(self.robot_ids, domain_id=self.domain_id,
+                                  node_name="exp2_runner")
+        node = self.client.node
+        self.world: Any = None
+        node.create_subscription(WorldState, names.WORLD_STATE, self._on_world, STATE_QOS)
+        self._step = node.create_client(Trigger, "/warehouse_sim/step")
+        self._sim_params = node.create_client(SetParameters, "/warehouse_sim/set_parameters")
+        deadline = time.monotonic() + 90.0
+        for client in (self._step, self._sim_params):
+            while not client.wait_for_service(timeout_sec=1.0):
+                self._check_alive()
+                if time.monotonic() > deadline:
+                    raise TrialError(f"service {client.srv_name} did not come up")
+        self.client.wait_for_robots(timeout=90.0)
+        self._camera_seen = False
+
+    def _on_world(self, msg) -> None:
+        with self.client.lock:
+            self.world = msg
+
+    def _check_alive(self) -> None:
+        dead = self.processes.dead()
+        if dead:
+            raise TrialError(f"fleet processes exited: {', '.join(dead)} (see logs/)")
+
+    def close(self) -> None:
+        try:
+            if self.client is not None:
+                self.client.close()
+        finally:
+            self.processes.stop()
+
+    # ------------------------------------------------------------------ simulator
+
+    def _load_scenario(self, text: str) -> None:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        request = SetParameters.Request()
+        request.parameters.append(Parameter("scenario_yaml", value=text).to_parameter_msg())
+        result = self.client.call(self._sim_params, request, timeout=20.0)
+        if not all(r.successful for r in result.results):
+            reasons = "; ".join(r.reason for r in result.results)
+            raise TrialError(f"the simulator refused the scenario: {reasons}")
+
+    def _sim_step(self) -> int:
+        from std_srvs.srv import Trigger
+
+        response = self.client.call(self._step, Trigger.Request(), timeout=20.0)
+        if not response.success:
+            raise TrialError(f"simulator step failed: {response.message}")
+        if self.step_pause:
+            time.sleep(self.step_pause)
+        return int(response.message.split()[-1]) if response.message else 0
+
+    def _world_robot(self, robot_id: str):
+        world = self.world
+        if world is None:
+            return None
+        return next((r for r in world.robots if r.robot_id == robot_id), None)
+
+    def _pallet_cell(self, pallet_id: str) -> tuple[int, int] | None:
+        world = self.world
+        if world is None or pallet_id not in world.pallet_ids:
+            return None
+        cell = world.pallets[list(world.pallet_ids).index(pallet_id)]
+        return (cell.x, cell.y)
+
+    # ------------------------------------------------------------------ one trial
+
+    def run_trial(self, spec: exp2.TrialSpec, strategies: Sequence[str]) -> dict[str, Any]:
+        """Run one trial through the fleet and return its record (also written as JSON)."""
+        self._check_alive()
+        name = f"trial_{spec.seed:06d}"
+        map_path = self.out_dir / "maps" / f"{name}.yaml"
+        map_path.write_text(trial_map_text(self.grid, spec))
+        self.client.clear()
+        self._load_scenario(scenario_text(spec, map_path))
+        if not self._camera_seen:
+            # the simulator creates the camera topic with the first scenario's robots
+            camera = names.robot_topic(REQUESTER, names.CAMERA_IMAGE)
+            node = self.client.node
+            self.client.wait_for(lambda: node.count_subscribers(camera) > 0
+                                 and node.count_publishers(camera) > 0, 60.0,
+                                 f"the simulator and the detector on {camera}")
+            self._camera_seen = True
+        robots = [spec.requester, *spec.helpers]
+        # The map first (the tasks name regions only the trial's map has), then the robots'
+        # trial set-up; each call resets the robot, which then plans and publishes its state.
+        self._reconfigure({r.robot_id: {"map_file": str(map_path), "tasks": []} for r in robots},
+                          need_plan=False)
+        self._reconfigure({r.robot_id: {"start_cell": list(r.start), "tasks": list(r.tasks),
+                                        "capabilities": r.capabilities,
+                                        "robot_type": r.robot_type} for r in robots},
+                          need_plan=True)
+        started = time.monotonic()
+        recorder = self._start_bag(name)
+        try:
+            record = self._protocol_and_execution(spec, strategies, name, started, recorder)
+        finally:
+            if recorder is not None:
+                node_recorder, writer, timer = recorder
+                self.client.node.destroy_timer(timer)
+                node_recorder.stop()
+                writer.close()
+        (self.out_dir / f"{name}.json").write_text(json.dumps(record, indent=1))
+        return record
+
+    def _reconfigure(self, values: dict[str, dict[str, Any]], *, need_plan: bool) -> None:
+        """set_parameters on every robot, then wait until each published its reset state."""
+        since = time.monotonic()
+        for robot_id, params in values.items():
+            self.client.set_params(robot_id, **params)
+        # 'ready': the robot has planned and adopted its own tasks after the reset
+        self.client.wait_ready(list(values), since=since, timeout=60.0)
+        if need_plan:
+            # the requester must be on its way: its plan leads into the pallet
+            self.client.wait_for(lambda: len(self.client.states[REQUESTER].plan) > 1, 10.0,
+                                 f"{REQUESTER}'s own plan")
+
+    def _start_bag(self, name: str):
+        if not self.record_bags:
+            return None
+        from ros2_lite import bag
+        from ros2_lite.bag_ros import NodeRecorder
+
+        bag_dir = self.out_dir / "bags" / name
+        if bag_dir.exists():
+            import shutil
+            shutil.rmtree(bag_dir)
+        bag_dir.parent.mkdir(parents=True, exist_ok=True)
+        writer = bag.BagRecorder(bag_dir, storage="mcap")
+        topics = list(FLEET_TOPICS) + [names.robot_topic(REQUESTER, names.CONFLICTS)]
+        topics += [names.robot_topic(r, t) for r in self.robot_ids for t in PER_ROBOT_TOPICS]
+        node_recorder = NodeRecorder(self.client.node, writer, topics=topics,
+                                     log=lambda _text: None)
+        # Subscribing and writing both happen in the client's executor thread.
+        timer = self.client.node.create_timer(0.2, node_recorder.poll)
+        return node_recorder, writer, timer
+
+    def _protocol_and_execution(self, spec: exp2.TrialSpec, strategies: Sequence[str],
+                                name: str, started: float, recorder) -> dict[str, Any]:
+        from help_msgs.msg import HelpAck
+
+        time.sleep(0.5 if recorder is not None else 0.0)  # let the bag subscribe first
+        # A camera frame per step: the pallet comes into view on the first one. Should that
+        # frame be lost (a loaded machine), a further step brings another; the picker stays
+        # blocked in front of the pallet meanwhile.
+        request = None
+        for _ in range(5):
+            self._sim_step()
+            try:
+                request = self.client.request_of(REQUESTER, timeout=6.0)
+                break
+            except TimeoutError:
+                continue
+        if request is None:
+            raise TrialError(f"{REQUESTER} sent no help request after 5 camera frames")
+        rid = request.request_id
+
+        def decided():
+            committed = [a for _, a in self.client.acks if a.request_id == rid
+                         and a.result == HelpAck.COMMITTED]
+            if committed:
+                return committed[0]
+            failed = [e for e in self.client.events if e.get("robot") == REQUESTER
+                      and e.get("event") == "no_feasible_offer"]
+            return failed[0] if failed else None
+
+        outcome = self.client.wait_for(decided, 90.0, f"the award of {rid}")
+        decided_at = time.monotonic()
+        winner = outcome.helper_id if isinstance(outcome, HelpAck) else None
+        offers = [offer_record(m, i) for i, m in enumerate(
+            m for _, m in self.client.offers if m.request_id == rid)]
+        # the simulator executes the awarded help
+        steps = 0
+        cleared = False
+        goal = spec.requester.regions[f"{REQUESTER}_goal"][0]
+        while winner is not None and steps < self.max_steps:
+            steps = self._sim_step()
+            picker = self._world_robot(REQUESTER)
+            moved = self._pallet_cell("blocker") not in (None, tuple(spec.help_site))
+            if moved and picker is not None and (picker.cell.x, picker.cell.y) == tuple(goal):
+                cleared = True
+                break
+        picker = self._world_robot(REQUESTER)
+        outcomes = exp2.evaluate_strategies(offers_for_selection(offers), spec.help_site,
+                                            self.grid, strategies)
+        return {
+            "trial": name,
+            "seed": spec.seed,
+            "map": spec.map_name,
+            "spec": spec.to_dict(),
+            "request": {"request_id": rid, "description": request.description,
+                        "conflict_cell": [request.conflict_cell.x, request.conflict_cell.y],
+                        "conflict_description": request.conflict_description,
+                        "required_capabilities": list(request.required_capabilities)},
+            "offers": offers,
+            "awarded": winner,
+            "strategies": {s: vars(o) for s, o in outcomes.items()},
+            "cleared": cleared,
+            "pallet_cell": self._pallet_cell("blocker"),
+            "requester_cell": [picker.cell.x, picker.cell.y] if picker else None,
+            "execution_steps": steps,
+            "protocol_seconds": round(decided_at - started, 3),
+        }
+
+
+def write_summary(out_dir: Path, results: list[dict], grid: GridMap) -> exp2.Summary:
+    """summary.md, summary.json, fig3_added_time.png and fig2_paths.png in ``out_dir``."""
+    summary = exp2.summarize(results)
+    (out_dir / "summary.md").write_text(summary.table_markdown() + "\n")
+    (out_dir / "summary.json").write_text(json.dumps(vars(summary), indent=1))
+    if results:
+        exp2.plot_added_time(results, out_dir / "fig3_added_time.png")
+        example = next((r for r in results if r["awarded"]), None)
+        if example is not None:
+            offer = next(o for o in example["offers"] if o["helper"] == example["awarded"])
+            helper = next(h for h in example["spec"]["helpers"]
+                          if h["robot_id"] == example["awarded"])
+            from stl_planner.planner import plan
+
+            trial_grid = grid.with_regions({k: [list(c) for c in v]
+                                            for k, v in helper["regions"].items()})
+            original = plan(trial_grid, tuple(offer["helper_cell"]), " & ".join(helper["tasks"]),
+                            horizon=example["spec"]["horizon"])
+            exp2.plot_paths(
+                grid, [tuple(c) for c in original.path], [tuple(c) for c in offer["plan"]],
+                out_dir / "fig2_paths.png",
+                help_site=tuple(example["spec"]["help_site"]),
+                drop_site=tuple(offer["help_regions"].get("drop_site", [[-1, -1]])[0]),
+                regions=helper["regions"],
+                title=(f"{example['trial']}: {example['awarded']} original vs. with help "
+                       f"(tau_help={offer['tau_help']}, tau_new={offer['tau_new']})"),
+            )
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="run_trials", description="Experiment 2 of the paper through the real ROS nodes.")
+    parser.add_argument("--trials", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=1, help="seed of the first trial")
+    parser.add_argument("--strategies", default="optimal,closest,first")
+    parser.add_argument("--out", type=Path, default=Path("results/exp2"))
+    parser.add_argument("--llm-backend", default="template", choices=("template", "llm"))
+    parser.add_argument("--bidding-window", type=float, default=8.0)
+    parser.add_argument("--horizon", type=int, default=80,
+                        help="planning horizon H (two random pnp jobs on this map can need "
+                             "more than 50 steps)")
+    parser.add_argument("--no-bags", action="store_true", help="do not record rosbags")
+    args = parser.parse_args(argv)
+    strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    unknown = [s for s in strategies if s not in exp2.STRATEGIES]
+    if unknown:
+        print(f"run_trials: unknown strategies {unknown}; choose from {exp2.STRATEGIES}",
+              file=sys.stderr)
+        return 2
+    if "optimal" not in strategies:
+        strategies.insert(0, "optimal")
+    args.out.mkdir(parents=True, exist_ok=True)
+    from tqdm import tqdm
+
+    grid = GridMap.load(default_map_path())
+    interrupted = False
+    results: list[dict] = []
+    experiment = None
+    try:
+        experiment = Experiment(args.out, llm_backend=args.llm_backend,
+                                bidding_window=args.bidding_window, horizon=args.horizon,
+                                record_bags=not args.no_bags)
+        bar = tqdm(range(args.seed, args.seed + args.trials), desc="trials", unit="trial")
+        for seed in bar:
+            spec = exp2.generate_trial(grid, seed, horizon=args.horizon)
+            try:
+                record = experiment.run_trial(spec, strategies)
+            except (TrialError, TimeoutError, ValueError) as exc:
+                record = {"trial": f"trial_{seed:06d}", "seed": seed, "error": str(exc)}
+                (args.out / f"trial_{seed:06d}.json").write_text(json.dumps(record, indent=1))
+                tqdm.write(f"trial seed {seed}: {exc}")
+                continue
+            results.append(record)
+            bar.set_postfix(cleared=sum(r["cleared"] for r in results))
+    except KeyboardInterrupt:
+        interrupted = True
+        print("\nrun_trials: interrupted; summarising the finished trials", file=sys.stderr)
+    except TrialError as exc:
+        print(f"run_trials: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if experiment is not None:
+            experiment.close()
+    if not results:
+        print("run_trials: no trial finished", file=sys.stderr)
+        return 1
+    summary = write_summary(args.out, results, grid)
+    print(summary.table_markdown())
+    print(f"\nresults: {args.out}/ (trial_*.json, summary.md, fig3_added_time.png, "
+          f"fig2_paths.png{', bags/' if not args.no_bags else ''})")
+    return 130 if interrupted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""harness of the warehouse experiments."""

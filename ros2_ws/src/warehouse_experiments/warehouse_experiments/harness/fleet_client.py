@@ -1,0 +1,273 @@
+"""A client of a running fleet: records every protocol message and drives the robots.
+
+For tests, benchmarks and the Experiment-2 trial runner: one rclpy node (own context, spun in a
+background thread) that subscribes to the request broadcast and to every robot's inboxes, state
+and events, and offers ``set_params``, ``reset_all``, ``raise_conflict`` and waiting helpers.
+It talks to the robots only through their public ROS interface.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+import rclpy
+from help_msgs.msg import (
+    Conflict,
+    GridCell,
+    HelpAck,
+    HelpConfirmation,
+    HelpOffer,
+    HelpRequest,
+    RobotState,
+)
+from rcl_interfaces.srv import SetParameters
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from help_common import names
+from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS
+
+#: Parameters whose ROS type must be given explicitly (an empty list has no inferable type).
+_STRING_ARRAYS = frozenset({"tasks"})
+
+
+class FleetClient:
+    """Observer and remote control of the robots ``robots`` (ids = namespaces)."""
+
+    def __init__(self, robots: Iterable[str], *, domain_id: int | None = None,
+                 node_name: str = "fleet_client") -> None:
+        self.robots = list(robots)
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(node_name, context=self.context)
+        self.lock = threading.RLock()   # wait_for predicates may call the query methods
+        self.requests: list[tuple[float, HelpRequest]] = []
+        self.offers: list[tuple[float, HelpOffer]] = []
+        self.acks: list[tuple[float, HelpAck]] = []
+        self.confirmations: list[tuple[float, HelpConfirmation]] = []
+        self.states: dict[str, RobotState] = {}
+        self.events: list[dict] = []
+        n = self.node
+        n.create_subscription(HelpRequest, names.HELP_REQUESTS, self._add(self.requests),
+                              PROTOCOL_QOS)
+        self._conflict_pubs = {}
+        self._param_clients = {}
+        self._reset_clients = {}
+        for robot in self.robots:
+            n.create_subscription(HelpOffer, names.robot_topic(robot, names.OFFERS),
+                                  self._add(self.offers), PROTOCOL_QOS)
+            n.create_subscription(HelpAck, names.robot_topic(robot, names.ACKS),
+                                  self._add(self.acks), PROTOCOL_QOS)
+            n.create_subscription(HelpConfirmation,
+                                  names.robot_topic(robot, names.CONFIRMATIONS),
+                                  self._add(self.confirmations), PROTOCOL_QOS)
+            n.create_subscription(RobotState, names.robot_topic(robot, names.STATE),
+                                  lambda m, r=robot: self._state(r, m), STATE_QOS)
+            n.create_subscription(String, names.robot_topic(robot, names.EVENTS),
+                                  self._event, EVENTS_QOS)
+            self._conflict_pubs[robot] = n.create_publisher(
+                Conflict, names.robot_topic(robot, names.CONFLICTS), CONFLICT_QOS)
+            self._param_clients[robot] = n.create_client(
+                SetParameters, f"/{robot}/{names.ROBOT_NODE_NAME}/set_parameters")
+            self._reset_clients[robot] = n.create_client(
+                Trigger, f"/{robot}/{names.ROBOT_NODE_NAME}/reset")
+        self.request_pub = n.create_publisher(HelpRequest, names.HELP_REQUESTS, PROTOCOL_QOS)
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(n)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ plumbing
+
+    def _spin(self) -> None:
+        while self.context.ok():
+            try:
+                self._executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - the context went down during close()
+                return
+
+    def _add(self, target: list) -> Callable[[Any], None]:
+        def callback(msg: Any) -> None:
+            with self.lock:
+                target.append((time.monotonic(), msg))
+        return callback
+
+    def _state(self, robot: str, msg: RobotState) -> None:
+        with self.lock:
+            self.states[robot] = msg
+
+    def _event(self, msg: String) -> None:
+        try:
+            record = json.loads(msg.data)
+        except ValueError:
+            return
+        record["_received"] = time.monotonic()
+        with self.lock:
+            self.events.append(record)
+
+    def close(self) -> None:
+        """Stop spinning and release the node and its context."""
+        self._executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        if self.context.ok():
+            rclpy.shutdown(context=self.context)
+        self._thread.join(timeout=2.0)
+
+    def clear(self) -> None:
+        """Forget every recorded message (states are kept)."""
+        with self.lock:
+            for store in (self.requests, self.offers, self.acks, self.confirmations,
+                          self.events):
+                store.clear()
+
+    # ------------------------------------------------------------------ waiting
+
+    def wait_for(self, predicate: Callable[[], Any], timeout: float, what: str) -> Any:
+        """Poll ``predicate`` (called under the lock) until it is truthy; raise on timeout."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                value = predicate()
+            if value:
+                return value
+            time.sleep(0.02)
+        raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+
+    def wait_for_robots(self, timeout: float = 60.0) -> None:
+        """Until every robot published its state and listens to the request broadcast."""
+        self.wait_for(lambda: set(self.states) >= set(self.robots), timeout,
+                      "every robot's state")
+
+        def listening() -> bool:
+            infos = self.node.get_subscriptions_info_by_topic(names.HELP_REQUESTS)
+            found = {i.node_namespace.strip("/") for i in infos
+                     if i.node_name == names.ROBOT_NODE_NAME}
+            return found >= set(self.robots)
+
+        self.wait_for(listening, timeout, "every robot on /help/requests")
+
+    def call(self, client, request, timeout: float = 20.0):
+        """A service call from the caller's thread (the node spins in the background)."""
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {client.srv_name} is not available")
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if not future.done():
+            raise TimeoutError(f"service {client.srv_name} did not answer in {timeout} s")
+        return future.result()
+
+    # ------------------------------------------------------------------ driving
+
+    def set_params(self, robot: str, **values: Any) -> None:
+        """set_parameters on one robot; raises ValueError with the robot's reason if refused."""
+        request = SetParameters.Request()
+        for key, value in values.items():
+            if key in _STRING_ARRAYS:
+                param = Parameter(key, Parameter.Type.STRING_ARRAY, [str(v) for v in value])
+            else:
+                param = Parameter(key, value=value)
+            request.parameters.append(param.to_parameter_msg())
+        result = self.call(self._param_clients[robot], request)
+        refused = [r.reason for r in result.results if not r.successful]
+        if refused:
+            raise ValueError(f"{robot} refused {sorted(values)}: {'; '.join(refused)}")
+
+    def reset(self, robots: Sequence[str] | None = None, timeout: float = 15.0) -> None:
+        """``~/reset`` the robots and wait until their states show it."""
+        targets = list(robots or self.robots)
+        with self.lock:
+            before = {r: self.states[r].plan_revision for r in targets if r in self.states}
+        for robot in targets:
+            if not self.call(self._reset_clients[robot], Trigger.Request()).success:
+                raise RuntimeError(f"{robot} refused the reset")
+        self.wait_for(lambda: all(self.states[r].plan_revision > before.get(r, -1)
+                                  for r in targets), timeout, "the states after the reset")
+
+    def wait_ready(self, robots: Sequence[str] | None = None, *, since: float,
+                   timeout: float = 60.0) -> None:
+        """Until each robot reported ``ready`` (own tasks planned and adopted, or nothing to
+        plan) after the monotonic time ``since`` -- the signal to wait for after a reset or a
+        set_params that resets."""
+        targets = list(robots or self.robots)
+
+        def ready() -> bool:
+            done = {e.get("robot") for e in self.events
+                    if e.get("event") == "ready" and e.get("_received", 0.0) >= since}
+            return done >= set(targets)
+
+        self.wait_for(ready, timeout, f"'ready' from {', '.join(targets)}")
+
+    def reset_all(self, timeout: float = 60.0) -> None:
+        """Reset every robot, wait until each is ``ready``, forget the recorded messages."""
+        since = time.monotonic()
+        self.reset(timeout=timeout)
+        self.wait_ready(since=since, timeout=timeout)
+        self.clear()
+
+    def raise_conflict(self, robot: str, conflict_id: str, cell: Sequence[int],
+                       description: str = "A pallet blocks the aisle",
+                       object_type: str = "pallet") -> None:
+        """Publish a Conflict on ``robot``'s conflicts topic, as its detector would."""
+        msg = Conflict(conflict_id=conflict_id, robot_id=robot, description=description,
+                       object_type=object_type, cell=GridCell(x=int(cell[0]), y=int(cell[1])),
+                       confidence=1.0, detector="fleet_client")
+        self._conflict_pubs[robot].publish(msg)
+
+    # ------------------------------------------------------------------ queries
+
+    def request_of(self, robot: str, timeout: float = 15.0) -> HelpRequest:
+        """The first recorded request of ``robot``."""
+        return self.wait_for(lambda: next((m for _, m in self.requests
+                                           if m.requester_id == robot), None),
+                             timeout, f"a request from {robot}")
+
+    def answers(self, request_id: str) -> dict[str, HelpOffer]:
+        """helper id -> its (first) offer or decline for ``request_id``."""
+        with self.lock:
+            out: dict[str, HelpOffer] = {}
+            for _, o in self.offers:
+                if o.request_id == request_id:
+                    out.setdefault(o.helper_id, o)
+            return out
+
+    def arrival_order(self, request_id: str) -> list[str]:
+        with self.lock:
+            return list(dict.fromkeys(o.helper_id for _, o in self.offers
+                                      if o.request_id == request_id))
+
+    def confs(self, request_id: str, helper: str | None = None) -> list[HelpConfirmation]:
+        with self.lock:
+            return [c for _, c in self.confirmations if c.request_id == request_id
+                    and (helper is None or c.helper_id == helper)]
+
+    def acks_of(self, request_id: str, result: int | None = None) -> list[HelpAck]:
+        with self.lock:
+            return [a for _, a in self.acks if a.request_id == request_id
+                    and (result is None or a.result == result)]
+
+    def committed(self, request_id: str, timeout: float = 90.0) -> HelpAck:
+        """Wait for the COMMITTED ack of ``request_id``."""
+        def found():
+            return next((a for _, a in self.acks if a.request_id == request_id
+                         and a.result == HelpAck.COMMITTED), None)
+        return self.wait_for(found, timeout, f"a COMMITTED ack for {request_id}")
+
+    def first_time(self, store: str, predicate: Callable[[Any], bool]) -> float | None:
+        """Receipt time (monotonic) of the first message in ``store`` matching ``predicate``."""
+        with self.lock:
+            return next((t for t, m in getattr(self, store) if predicate(m)), None)
+
+    def robot_events(self, robot: str, kind: str | None = None) -> list[dict]:
+        with self.lock:
+            return [e for e in self.events if e.get("robot") == robot
+                    and (kind is None or e.get("event") == kind)]
