@@ -4,7 +4,10 @@ This is the one code path both the NL->LTL benchmark and the help protocol's off
 
 * ``build_prompt``: a few-shot, completion-style prompt (the default model is a base model, so no
   chat template): ``Natural language: ...\\nLTL: ...\\n\\n`` per example, optionally with the
-  grammar text in the prompt ("F+P");
+  grammar text in the prompt ("F+P") and, as in the paper's prompts, each example's and the
+  query's propositions (``Propositions: a, b``) and the grammar rule naming them. The prompt is a
+  FIXED prefix (instruction, grammar, examples) plus a short per-query suffix, so llama.cpp
+  reuses the KV cache of the prefix from one query to the next;
 * ``translate``: optionally decodes under the stl_planner GBNF ("F+C"), which makes every answer
   parse; the answer is parsed with the stl_planner parser either way;
 * ``translate_lifted``: replaces each proposition phrase by a placeholder ``prop_i`` before the
@@ -51,19 +54,46 @@ class Translation:
     repaired: bool = False
 
 
+Example = tuple[str, str] | tuple[str, str, Sequence[str]]
+
+
 def build_prompt(
     query: str,
-    examples: Sequence[tuple[str, str]],
+    examples: Sequence[Example],
     *,
     grammar_in_prompt: str | None = None,
     instruction: str = DEFAULT_INSTRUCTION,
     label: str = "LTL",
+    query_props: Sequence[str] | None = None,
+    props_rule: Callable[[Sequence[str]], str] | None = None,
 ) -> str:
     """Few-shot completion prompt ending in ``"<label>:"`` for the model to continue.
 
     The examples come before anything query-specific, so consecutive prompts that share
     examples share a token prefix and the model's KV cache is reused.
+
+    With ``query_props`` every block (examples and query) lists its propositions on a
+    ``Propositions:`` line; examples then must be ``(sentence, formula, props)`` triples. With
+    ``props_rule`` too, each block also carries ``Grammar rule: <props_rule(props)>`` (the one
+    grammar rule that names the block's propositions; the rest of the grammar sits in
+    ``grammar_in_prompt``, in the shared prefix).
     """
+    return prompt_prefix(
+        examples, grammar_in_prompt=grammar_in_prompt, instruction=instruction, label=label,
+        with_props=query_props is not None, props_rule=props_rule,
+    ) + prompt_suffix(query, label=label, props=query_props, props_rule=props_rule)
+
+
+def prompt_prefix(
+    examples: Sequence[Example],
+    *,
+    grammar_in_prompt: str | None = None,
+    instruction: str = DEFAULT_INSTRUCTION,
+    label: str = "LTL",
+    with_props: bool = False,
+    props_rule: Callable[[Sequence[str]], str] | None = None,
+) -> str:
+    """The query-independent part of ``build_prompt`` (instruction, grammar, examples)."""
     parts = []
     if instruction:
         parts.append(instruction.strip() + "\n\n")
@@ -71,10 +101,33 @@ def build_prompt(
         parts.append(
             "Every formula follows this grammar (GBNF):\n" + grammar_in_prompt.strip() + "\n\n"
         )
-    for sentence, formula in examples:
-        parts.append(f"Natural language: {_one_line(sentence)}\n{label}: {formula.strip()}\n\n")
-    parts.append(f"Natural language: {_one_line(query)}\n{label}:")
+    for example in examples:
+        sentence, formula = example[0], example[1]
+        props = None
+        if with_props:
+            if len(example) < 3:
+                raise ValueError("examples need their propositions: (sentence, formula, props)")
+            props = example[2]  # type: ignore[misc]
+        block = prompt_suffix(sentence, label=label, props=props, props_rule=props_rule)
+        parts.append(f"{block} {formula.strip()}\n\n")
     return "".join(parts)
+
+
+def prompt_suffix(
+    query: str,
+    *,
+    label: str = "LTL",
+    props: Sequence[str] | None = None,
+    props_rule: Callable[[Sequence[str]], str] | None = None,
+) -> str:
+    """One query block: the sentence, optionally its propositions and their grammar rule."""
+    lines = [f"Natural language: {_one_line(query)}"]
+    if props is not None:
+        lines.append("Propositions: " + ", ".join(props))
+        if props_rule is not None:
+            lines.append("Grammar rule: " + _one_line(props_rule(props)))
+    lines.append(f"{label}:")
+    return "\n".join(lines)
 
 
 def _one_line(text: str) -> str:
@@ -140,7 +193,7 @@ def _parse(text: str, regions: Collection[str] | None) -> tuple[Any | None, str]
 def translate(
     model: LanguageModel,
     query: str,
-    examples: Sequence[tuple[str, str]],
+    examples: Sequence[Example],
     *,
     gbnf: str | None,
     grammar_in_prompt: str | None,
@@ -148,8 +201,12 @@ def translate(
     instruction: str = DEFAULT_INSTRUCTION,
     max_tokens: int = 96,
     label: str = "LTL",
+    query_props: Sequence[str] | None = None,
+    props_rule: Callable[[Sequence[str]], str] | None = None,
 ) -> Translation:
     """Translate ``query``; with ``gbnf`` the decoding is constrained to that formula grammar.
+
+    ``query_props``/``props_rule``: see ``build_prompt`` (propositions listed in the prompt).
 
     ``regions`` are the proposition names the answer may use (``None``: any identifier). The
     answer is always parsed with the stl_planner parser, so unconstrained answers are checked the
@@ -157,7 +214,13 @@ def translate(
     """
     start = time.perf_counter()
     prompt = build_prompt(
-        query, examples, grammar_in_prompt=grammar_in_prompt, instruction=instruction, label=label
+        query,
+        examples,
+        grammar_in_prompt=grammar_in_prompt,
+        instruction=instruction,
+        label=label,
+        query_props=query_props,
+        props_rule=props_rule,
     )
     grammar = answer_gbnf(gbnf) if gbnf is not None else None
     try:
@@ -266,7 +329,7 @@ def translate_lifted(
     model: LanguageModel,
     query: str,
     phrases: Sequence[tuple[str, str]],
-    examples: Sequence[tuple[str, str]],
+    examples: Sequence[Example],
     *,
     grammar_for: Callable[[Sequence[str]], str] | None,
     grammar_in_prompt: str | None,
@@ -274,8 +337,13 @@ def translate_lifted(
     instruction: str = DEFAULT_INSTRUCTION,
     max_tokens: int = 96,
     label: str = "LTL",
+    list_props: bool = False,
+    props_rule: Callable[[Sequence[str]], str] | None = None,
 ) -> Translation:
     """Lifted translation: placeholders in, names restored out.
+
+    ``list_props``: list the query's placeholders in the prompt (examples must then be lifted
+    ``(sentence, formula, placeholders)`` triples); ``props_rule`` as in ``build_prompt``.
 
     ``examples`` must already be lifted (see ``lift``). ``grammar_for(placeholders)`` builds the
     constraining grammar over the placeholders (``None``: unconstrained). The restored formula is
@@ -295,6 +363,8 @@ def translate_lifted(
             instruction=instruction,
             max_tokens=max_tokens,
             label=label,
+            query_props=sorted(allowed) if list_props else None,
+            props_rule=props_rule,
         )
     gbnf = grammar_for(names) if grammar_for is not None else None
     inner = translate(
@@ -307,6 +377,8 @@ def translate_lifted(
         instruction=instruction,
         max_tokens=max_tokens,
         label=label,
+        query_props=names if list_props else None,
+        props_rule=props_rule,
     )
     text = rename_props(inner.text, placeholders)
     if inner.valid:

@@ -157,3 +157,44 @@ def test_lifted_translation_without_phrase_matches_translates_plainly():
     )
     assert result.valid and result.text == "F(go_to_house)"
     assert model.calls[0]["prompt"].endswith("walk around\nLTL:")
+
+
+def test_propositions_and_grammar_rule_per_block_keep_a_fixed_prefix():
+    examples = [("go to the house", "F(go_to_house)", ["go_to_house"])]
+
+    def rule(props):
+        return "region ::= " + " | ".join(f'"{p}"' for p in props)
+
+    prompt = nl2tl.build_prompt("avoid the tree", examples, grammar_in_prompt="root ::= region",
+                                query_props=["avoid_tree"], props_rule=rule)
+    assert ("Natural language: go to the house\nPropositions: go_to_house\n"
+            'Grammar rule: region ::= "go_to_house"\nLTL: F(go_to_house)\n\n') in prompt
+    assert prompt.endswith('Natural language: avoid the tree\nPropositions: avoid_tree\n'
+                           'Grammar rule: region ::= "avoid_tree"\nLTL:')
+    prefix = nl2tl.prompt_prefix(examples, grammar_in_prompt="root ::= region", with_props=True,
+                                 props_rule=rule)
+    assert prompt.startswith(prefix)
+    assert prompt[len(prefix):] == nl2tl.prompt_suffix("avoid the tree", props=["avoid_tree"],
+                                                       props_rule=rule)
+    listed = nl2tl.build_prompt("q", examples, query_props=["a"])
+    assert "Grammar rule" not in listed and listed.endswith("Propositions: a\nLTL:")
+    with pytest.raises(ValueError):
+        nl2tl.build_prompt("q", EXAMPLES, query_props=["a"])  # examples without propositions
+    model = ScriptedModel([" F(a)"])
+    nl2tl.translate(model, "q", examples, gbnf=None, grammar_in_prompt=None, regions=None,
+                    query_props=["a"])
+    assert model.calls[0]["prompt"].endswith("Natural language: q\nPropositions: a\nLTL:")
+
+
+def test_lifted_translation_lists_the_placeholders():
+    model = ScriptedModel([" prop_1 U prop_2"])
+    result = nl2tl.translate_lifted(
+        model, "hold the flag until you go to the house",
+        [("go to the house", "go_to_house"), ("hold the flag", "hold_flag")],
+        [("prop_1 until prop_2", "prop_1 U prop_2", ["prop_1", "prop_2"])],
+        grammar_for=None, grammar_in_prompt=None, list_props=True,
+    )
+    prompt = model.calls[0]["prompt"]
+    assert "Propositions: prop_1, prop_2\nLTL: prop_1 U prop_2" in prompt
+    assert prompt.endswith("prop_1 until you prop_2\nPropositions: prop_1, prop_2\nLTL:")
+    assert result.text == "hold_flag U go_to_house" and result.valid

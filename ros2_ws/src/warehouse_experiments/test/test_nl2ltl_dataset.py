@@ -7,8 +7,8 @@ import re
 
 import pytest
 
-from warehouse_experiments.exp1 import dataset as ds
 from help_agent.nl2tl import lift, rename_props
+from warehouse_experiments.exp1 import dataset as ds
 
 
 @pytest.fixture(scope="module")

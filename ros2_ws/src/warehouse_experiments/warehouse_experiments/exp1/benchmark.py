@@ -1,17 +1,31 @@
 """Experiment 1: NL->LTL translation benchmark (the paper's Table I) on the navi dataset.
 
-Variants (the paper's ablation, plus ours): ``F`` few-shot; ``+P`` grammar text in the prompt;
-``+C`` grammar-constrained decoding; ``+L`` lifted translation (proposition phrases replaced by
-placeholders before the model, names restored after); ``+R`` retrieved shots (the k pool items
-whose lifted sentences are most similar to the query, instead of one random set).
+The paper's variants (Choe et al., Sec. IV-A): ``F`` few-shot prompting; ``+P`` the BNF grammar
+in the prompt; ``+C`` grammar-constrained decoding. As in the paper's prompts, every variant lists
+each example's and the query's propositions; ``+P`` also shows the grammar that ``+C`` enforces:
+its fixed rules once in the prompt prefix, and per block the one rule naming the block's
+propositions (so the prompt stays a fixed prefix plus a short per-query suffix and llama.cpp
+reuses the prefix's KV cache).
 
-Validity = share of answers that parse with the stl_planner parser using only the item's
-propositions. Accuracy = share equivalent to the ground truth under LTL semantics (lbt +
-emptiness check, ``warehouse_experiments.exp1.ltl_equivalence``).
+Extensions (not in the paper, reported apart): ``+L`` lifted translation with ORACLE lifting (the
+dataset's gold proposition spans are replaced by placeholders before the model); ``+R``
+retrieved shots (the k most similar pool items) on a template-disjoint split (no evaluated item
+shares its lifted sentence or lifted formula with the retrieval pool); and two no-LLM baselines on
+the same items: ``NN-copy`` (copy the nearest pool item's lifted formula) and ``lookup`` (copy the
+formula of an identical lifted sentence in the pool, else no answer).
 
-Modes: ``run`` (default) the benchmark; ``coverage`` the share of the dataset's ground-truth
-formulas the stl_planner grammar accepts and the parser reads; ``crosscheck`` the automaton
-equivalence checker against the lasso brute force on all pairs of distinct ground truths.
+Metrics per item: ``valid_syntactic`` (the paper's validity: parses under the LTL grammar with any
+identifier), ``valid_grounded`` (and uses only the item's propositions), ``equivalent`` (the
+paper's accuracy: LTL-equivalent to the ground truth, decided with lbt + an emptiness check,
+``warehouse_experiments.exp1.ltl_equivalence``).
+
+Runs are resumable: per-item rows are appended to ``<out>/items.csv`` as they are produced and a
+rerun skips the rows already there; ``<out>/summary.md`` is rewritten atomically (Wilson 95 %
+intervals per cell, exact McNemar tests between variants on shared items, the paper's cells
+beside ours). ``summarize DIR`` regenerates the summary from the CSV alone.
+
+Other modes: ``coverage`` (share of the ground truths the grammar accepts and the parser reads),
+``crosscheck`` (the automaton equivalence checker against a lasso brute force).
 """
 
 from __future__ import annotations
@@ -20,39 +34,79 @@ import argparse
 import csv
 import dataclasses
 import functools
+import itertools
 import logging
+import math
+import os
 import shlex
 import statistics
 import sys
 import time
 from collections import Counter, defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from warehouse_experiments.exp1 import ltl_equivalence as eq
 from help_agent.llm import LanguageModel, LanguageModelError, LlamaCppModel
+from help_agent.nl2tl import Translation, lift, rename_props, translate, translate_lifted
+from warehouse_experiments.exp1 import ltl_equivalence as eq
 from warehouse_experiments.exp1.dataset import (
     DatasetError,
     NaviItem,
+    Split,
     lifted_pair,
     load_navi,
-    sample_split,
+    protocol_split,
+    template_disjoint_split,
 )
-from help_agent.nl2tl import Translation, lift, translate, translate_lifted
 
 LOGGER = logging.getLogger("warehouse_experiments.exp1.benchmark")
-PAPER_NOTE = (
-    "Paper (Choe et al., Table I, navi set): grammar-constrained decoding gives 100 % valid "
-    "formulas; accuracy ranges over the variants and shot counts from 57-77 % (Gemma 3 27B) and "
-    "64-93 % (GPT-4). The per-cell numbers were not available to us, so only these ranges are "
-    "quoted."
-)
-ALL_VARIANTS = ("F", "F+P", "F+C", "F+P+C", "F+P+C+L", "F+P+C+L+R")
+PAPER_VARIANTS = ("F", "F+P", "F+C", "F+P+C")
+BASELINES = ("NN-copy", "lookup")
+ALL_VARIANTS = (*PAPER_VARIANTS, "F+P+C+L", "F+P+C+L+R", *BASELINES)
+SPLITS = ("random", "disjoint")
+#: every rerun's shuffle reserves this many few-shot examples (a k-shot prompt uses the first k),
+#: so cells run at different times with different --shots share their items and examples
+SHOT_POOL = 20
+#: seed offset of the template-disjoint split, so its draws differ from the random split's
+DISJOINT_SEED = 1000
+ITEMS_CSV = "items.csv"
+SUMMARY_MD = "summary.md"
 _FLAG_ORDER = "FPCLR"
 #: lasso words |u| + |v| <= this per number of propositions (4 props: 12,816 words)
 LASSO_LENGTH = {0: 8, 1: 8, 2: 6, 3: 4, 4: 3}
+
+
+@dataclass(frozen=True)
+class PaperCell:
+    """One cell of the paper's appendix table (Table IV, 'Experiment I Full Results')."""
+
+    model: str
+    variant: str
+    shots: int
+    accuracy: str
+    validity: str
+    ms: str
+
+
+#: copied cell by cell from the paper's appendix table ``tab:full_ablation`` (Table I is a subset
+#: of it). The 5-shot GPT-4 row is labelled "GPT-4 prompt, no constraint" in the appendix and
+#: "GPT-4 F + P" in Table I; "F (baseline)" is the NL2TL GPT-4 result (Chen et al. 2023).
+PAPER = (
+    PaperCell("Gemma 3 27B", "F+P+C", 5, "56.80 ± 8.76", "100.0 ± 0.0", "801.6 ± 36.2"),
+    PaperCell("Gemma 3 27B", "F+P", 5, "63.00 ± 5.87", "99.8 ± 0.45", "583.4 ± 28.2"),
+    PaperCell("Gemma 3 27B", "F", 5, "56.80 ± 4.76", "99.0 ± 1.22", "410.2 ± 9.2"),
+    PaperCell("Gemma 3 27B", "F+C", 5, "49.40 ± 5.59", "100.0 ± 0.0", "629.4 ± 26.1"),
+    PaperCell("GPT-4", "F+P", 5, "64.10 ± 8.79", "100.0 ± 0.0", "803.7 ± 30.3"),
+    PaperCell("Gemma 3 27B", "F+P+C", 20, "76.73 ± 2.93", "100.0 ± 0.0", "1191.7 ± 14.1"),
+    PaperCell("Gemma 3 27B", "F+P", 20, "89.73 ± 2.37", "100.0 ± 0.0", "974.9 ± 2.5"),
+    PaperCell("Gemma 3 27B", "F", 20, "86.00 ± 0.40", "100.0 ± 0.0", "414.9 ± 3.9"),
+    PaperCell("Gemma 3 27B", "F+C", 20, "72.27 ± 2.89", "100.0 ± 0.0", "633.5 ± 8.5"),
+    PaperCell("GPT-4", "F+P", 20, "92.73 ± 3.00", "100.0 ± 0.0", "2736.9 ± 25.2"),
+    PaperCell("GPT-4 (NL2TL)", "F (baseline)", 20, "87", "--", "--"),
+)
+OUR_MODEL = "Gemma 3 270M"
 
 
 # ------------------------------------------------------------------------------------ variants
@@ -60,15 +114,19 @@ LASSO_LENGTH = {0: 8, 1: 8, 2: 6, 3: 4, 4: 3}
 
 @dataclass(frozen=True)
 class Variant:
-    """One method variant; the name is its flags joined by '+' in the order F, P, C, L, R."""
+    """One method variant; the name is its flags joined by '+' in the order F, P, C, L, R,
+    or one of the no-LLM baselines (``NN-copy``, ``lookup``)."""
 
     prompt_grammar: bool
     constrained: bool
     lifted: bool
     retrieved: bool
+    baseline: str = ""
 
     @property
     def name(self) -> str:
+        if self.baseline:
+            return self.baseline
         flags = ["F"]
         flags += ["P"] if self.prompt_grammar else []
         flags += ["C"] if self.constrained else []
@@ -76,14 +134,22 @@ class Variant:
         flags += ["R"] if self.retrieved else []
         return "+".join(flags)
 
+    @property
+    def uses_model(self) -> bool:
+        return not self.baseline
+
     @staticmethod
     def parse(text: str) -> Variant:
+        for baseline in BASELINES:
+            if text.strip().lower() == baseline.lower():
+                return Variant(False, False, True, True, baseline)
         flags = [f.strip().upper() for f in text.split("+") if f.strip()]
         unknown = [f for f in flags if len(f) != 1 or f not in _FLAG_ORDER]
         if not flags or flags[0] != "F" or unknown or len(set(flags)) != len(flags):
             raise ValueError(
                 f"bad variant {text!r}: use F followed by any of +P (grammar in prompt), "
-                "+C (constrained decoding), +L (lifted), +R (retrieved shots), e.g. F+P+C"
+                "+C (constrained decoding), +L (lifted), +R (retrieved shots), e.g. F+P+C, "
+                f"or a no-LLM baseline ({', '.join(BASELINES)})"
             )
         return Variant("P" in flags, "C" in flags, "L" in flags, "R" in flags)
 
@@ -109,6 +175,29 @@ def ltl_gbnf(props: tuple[str, ...] | None) -> str:
     )
 
 
+_REGION_RULE = "region ::="
+
+
+def props_rule(props: Sequence[str]) -> str:
+    """The one rule of ``ltl_gbnf(props)`` that names the propositions (``region ::= ...``)."""
+    (line,) = [x for x in ltl_gbnf(tuple(props)).splitlines() if x.startswith(_REGION_RULE)]
+    return line
+
+
+@functools.lru_cache(maxsize=1)
+def prompt_grammar() -> str:
+    """The grammar text of ``+P``: every rule of the constraining grammar but the proposition
+    rule, which each prompt block gives for its own propositions (``props_rule``). Fixed
+    rules + a block's rule = exactly the grammar ``+C`` enforces for that block."""
+    lines = ltl_gbnf(("p",)).splitlines()
+    kept = [x for x in lines if not x.startswith(_REGION_RULE)]
+    if len(kept) != len(lines) - 1:
+        raise RuntimeError("the stl_planner grammar no longer has one 'region' rule")
+    kept = [x for x in kept if not x.startswith("#")]  # the generator's header comment
+    kept.append("# region ::= the propositions of the instruction (its 'Grammar rule' line)")
+    return "\n".join(kept)
+
+
 @functools.lru_cache(maxsize=8192)
 def ground_truth(item: NaviItem) -> Any:
     from stl_planner import parser
@@ -116,10 +205,19 @@ def ground_truth(item: NaviItem) -> Any:
     return parser.parse(item.ltl, regions=list(item.props))
 
 
-def example_pair(item: NaviItem, lifted: bool) -> tuple[str, str]:
-    """A few-shot example; the formula is printed canonically, as the parser prints it."""
+def prompt_props(item: NaviItem) -> list[str]:
+    """The propositions a prompt lists for an item: sorted (their order must not leak the
+    formula's order)."""
+    return sorted(item.props)
+
+
+def example_pair(item: NaviItem, lifted: bool) -> tuple[str, str, list[str]]:
+    """A few-shot example (sentence, formula printed canonically by the parser, propositions)."""
     text = str(ground_truth(item))
-    return lifted_pair(item, text) if lifted else (item.sentence, text)
+    if lifted:
+        sentence, formula = lifted_pair(item, text)
+        return sentence, formula, list(lift(item.sentence, item.phrases)[1])
+    return item.sentence, text, prompt_props(item)
 
 
 # ----------------------------------------------------------------------------------- retrieval
@@ -139,7 +237,11 @@ class Retriever:
 
     def __init__(self, pool: Sequence[NaviItem]) -> None:
         self.pool = list(pool)
-        self._features = [_features(lifted_pair(item)[0]) for item in self.pool]
+        self._lifted = [lifted_pair(item) for item in self.pool]
+        self._features = [_features(s) for s, _ in self._lifted]
+        self._by_sentence: dict[str, Counter] = defaultdict(Counter)
+        for sentence, formula in self._lifted:
+            self._by_sentence[sentence][formula] += 1
 
     def nearest(self, query_lifted: str, k: int) -> list[NaviItem]:
         """The k most similar pool items, least similar first (the best sits next to the query)."""
@@ -151,29 +253,151 @@ class Retriever:
         best = sorted(scored, reverse=True)[:k]
         return [self.pool[-neg_i] for _, neg_i in reversed(best)]
 
+    def lookup(self, query_lifted: str) -> str | None:
+        """The most frequent lifted formula of pool items with exactly this lifted sentence."""
+        formulas = self._by_sentence.get(query_lifted)
+        return formulas.most_common(1)[0][0] if formulas else None
 
-# ------------------------------------------------------------------------------------- running
+
+# ------------------------------------------------------------------------------- output checks
+
+
+@dataclass(frozen=True)
+class Checked:
+    """An output judged against an item."""
+
+    valid_syntactic: bool
+    valid_grounded: bool
+    equivalent: bool
+    error: str
+
+
+def _has_constant(ltl: eq.Ltl) -> bool:
+    if ltl[0] in ("t", "f"):
+        return True
+    return any(isinstance(c, tuple) and _has_constant(c) for c in ltl[1:])
+
+
+def check_output(text: str, item: NaviItem) -> Checked:
+    """Syntactic validity (the paper's: parses under the LTL grammar, any identifier), grounded
+    validity (and only the item's propositions) and equivalence to the ground truth.
+
+    The LTL grammar has no constants, intervals, ``at(..)`` or ``pnp(..)``: an answer the STL
+    parser reads but that uses them is not syntactically valid LTL. Equivalence is decided for
+    every syntactically valid answer; a checker failure counts as not equivalent.
+    """
+    from stl_planner import parser
+
+    if not text.strip():
+        return Checked(False, False, False, "empty answer")
+    try:
+        ltl = eq.to_ltl(parser.parse(text, regions=None))
+    except Exception as exc:  # STLSyntaxError / LtlEquivalenceError: not valid LTL
+        return Checked(False, False, False, f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
+    if _has_constant(ltl):
+        return Checked(False, False, False, "constant true/false is not in the LTL grammar")
+    unknown = sorted(set(eq.props_of(ltl)) - set(item.props))
+    grounded = not unknown
+    error = f"names outside the item's propositions: {', '.join(unknown)}" if unknown else ""
+    try:
+        equivalent = eq.equivalent(ltl, ground_truth(item))
+    except eq.LtlEquivalenceError as exc:
+        return Checked(True, grounded, False, f"equivalence check failed: {exc}")
+    return Checked(True, grounded, equivalent, error)
+
+
+# ------------------------------------------------------------------------------------- results
 
 
 @dataclass
-class ItemResult:
-    """One evaluated item of one (rerun, variant, shots) cell: a row of the per-item CSV."""
+class Row:
+    """One evaluated item of one (split, variant, shots, rerun) cell: a row of ``items.csv``."""
 
-    rerun: int
+    item_id: int
     variant: str
     shots: int
-    row: int
-    source_id: int
-    sentence: str
-    ground_truth: str
+    rerun: int
     output: str
-    valid: bool
-    accurate: bool
-    error: str
+    valid_syntactic: bool
+    valid_grounded: bool
+    equivalent: bool
     seconds: float
-    prompt_tokens: int
-    completion_tokens: int
+    split: str = "random"
+    ground_truth: str = ""
+    error: str = ""
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
     repaired: bool = False
+
+    @property
+    def key(self) -> tuple[str, str, int, int, int]:
+        return (self.split, self.variant, self.shots, self.rerun, self.item_id)
+
+
+FIELDS = [f.name for f in dataclasses.fields(Row)]
+
+
+def _convert(kind: Any, raw: str) -> Any:
+    if kind in ("bool", bool):
+        return raw == "True"
+    if kind in ("int", int):
+        return int(raw or 0)
+    if kind in ("float", float):
+        return float(raw or 0.0)
+    return raw
+
+
+def read_rows(path: str | Path) -> list[Row]:
+    """Rows of a per-item CSV; a last line cut by an interrupted write is ignored."""
+    file = Path(path)
+    if not file.is_file():
+        return []
+    text = file.read_text(encoding="utf-8")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    types = {f.name: f.type for f in dataclasses.fields(Row)}
+    rows = []
+    for record in csv.DictReader(text.splitlines()):
+        if None in record.values() or record.get("item_id") in (None, ""):
+            continue
+        rows.append(Row(**{name: _convert(kind, record.get(name) or "")
+                           for name, kind in types.items()}))
+    return rows
+
+
+class ResultStore:
+    """Append-only per-item CSV: loads what is done, appends and flushes each new row."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.rows = read_rows(self.path)
+        self.done = {r.key for r in self.rows}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_file():
+            text = self.path.read_text(encoding="utf-8")
+            if text and not text.endswith("\n"):  # drop a line cut by an interrupted write
+                self.path.write_text(text[: text.rfind("\n") + 1], encoding="utf-8")
+        fresh = not self.path.is_file() or self.path.stat().st_size == 0
+        self._handle = self.path.open("a", newline="", encoding="utf-8")
+        self._writer = csv.DictWriter(self._handle, fieldnames=FIELDS)
+        if fresh:
+            self._writer.writeheader()
+            self._handle.flush()
+
+    def append(self, row: Row) -> None:
+        if row.key in self.done:
+            raise ValueError(f"row {row.key} is already stored")
+        self._writer.writerow({f: getattr(row, f) for f in FIELDS})
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
+        self.rows.append(row)
+        self.done.add(row.key)
+
+    def close(self) -> None:
+        self._handle.close()
+
+
+# ------------------------------------------------------------------------------------- running
 
 
 def translate_item(
@@ -182,10 +406,16 @@ def translate_item(
     variant: Variant,
     examples: Sequence[NaviItem],
     *,
-    prompt_grammar: str | None,
     max_tokens: int,
 ) -> Translation:
-    """Run one variant on one item through the shared nl2tl code path."""
+    """Run one LLM variant on one item through the shared nl2tl code path.
+
+    Every variant lists the propositions (placeholders when lifted); ``+P`` adds the grammar's
+    fixed rules to the prompt prefix and each block's proposition rule; ``+C`` decodes under
+    the same grammar over the item's propositions.
+    """
+    grammar_text = prompt_grammar() if variant.prompt_grammar else None
+    rule = props_rule if variant.prompt_grammar else None
     if variant.lifted:
         return translate_lifted(
             model,
@@ -193,188 +423,428 @@ def translate_item(
             item.phrases,
             [example_pair(e, lifted=True) for e in examples],
             grammar_for=(lambda names: ltl_gbnf(tuple(names))) if variant.constrained else None,
-            grammar_in_prompt=prompt_grammar,
+            grammar_in_prompt=grammar_text,
             regions=list(item.props),
             max_tokens=max_tokens,
+            list_props=True,
+            props_rule=rule,
         )
+    props = prompt_props(item)
     return translate(
         model,
         item.sentence,
         [example_pair(e, lifted=False) for e in examples],
-        gbnf=ltl_gbnf(item.props) if variant.constrained else None,
-        grammar_in_prompt=prompt_grammar,
-        regions=list(item.props),
+        gbnf=ltl_gbnf(tuple(props)) if variant.constrained else None,
+        grammar_in_prompt=grammar_text,
+        regions=props if variant.constrained else None,
         max_tokens=max_tokens,
+        query_props=props,
+        props_rule=rule,
     )
 
 
-def score(item: NaviItem, translation: Translation) -> tuple[bool, str]:
-    """(accurate, error): equivalence to the ground truth; checker failures count as wrong."""
-    if not translation.valid:
-        return False, translation.error
-    try:
-        return eq.equivalent(translation.formula, ground_truth(item)), ""
-    except eq.LtlEquivalenceError as exc:
-        return False, f"equivalence check failed: {exc}"
+def baseline_output(retriever: Retriever, item: NaviItem, kind: str) -> str:
+    """No-LLM answers: the nearest pool item's lifted formula (``NN-copy``) or the formula of an
+    identical lifted sentence (``lookup``, empty when there is none), names restored."""
+    query, placeholders = lift(item.sentence, item.phrases)
+    if kind == "NN-copy":
+        (nearest,) = retriever.nearest(query, 1)
+        formula = lifted_pair(nearest, str(ground_truth(nearest)))[1]
+    elif kind == "lookup":
+        formula = retriever.lookup(query) or ""
+    else:
+        raise ValueError(f"unknown baseline {kind!r}")
+    return rename_props(formula, placeholders)
 
 
-def run_benchmark(
-    model: LanguageModel,
+@dataclass(frozen=True)
+class Cell:
+    """One planned (split, shots, rerun, variant) cell of a run."""
+
+    split: str
+    shots: int
+    rerun: int
+    variant: Variant
+
+
+def plan(
+    split: str, variants: Sequence[Variant], shots: Sequence[int], reruns: int
+) -> list[Cell]:
+    """Cells in run order: shot counts in the order given, then reruns, then variants (so the
+    shot count asked first is complete for every variant and rerun before the next starts).
+    Baselines take no shots: they appear once per rerun, with shots = 0."""
+    cells = []
+    for k in shots:
+        for rerun in range(reruns):
+            for variant in variants:
+                if variant.uses_model:
+                    cells.append(Cell(split, k, rerun, variant))
+    for rerun in range(reruns):
+        for variant in variants:
+            if not variant.uses_model:
+                cells.append(Cell(split, 0, rerun, variant))
+    return cells
+
+
+def draw(items: Sequence[NaviItem], split: str, n: int, rerun: int, seed: int) -> Split:
+    """The items (and shots, pool) of one rerun of a split; stable under growing ``n``."""
+    if split == "random":
+        return protocol_split(items, n, SHOT_POOL, seed + rerun)
+    if split == "disjoint":
+        return template_disjoint_split(items, n, seed + DISJOINT_SEED + rerun)
+    raise ValueError(f"unknown split {split!r} (use {', '.join(SPLITS)})")
+
+
+def run_cells(
     items: Sequence[NaviItem],
-    variants: Sequence[Variant],
-    shots: Sequence[int],
+    cells: Sequence[Cell],
     n: int,
-    reruns: int,
+    store: ResultStore,
     *,
+    model_factory: Any = None,
     seed: int = 0,
-    max_tokens: int = 96,
+    max_tokens: int = 64,
     progress: bool = True,
-    on_result: Callable[[ItemResult], None] | None = None,
-) -> list[ItemResult]:
-    """All cells x reruns. Each rerun draws new items and new shots (never from its items)."""
+    on_progress: Any = None,
+) -> int:
+    """Evaluate every (cell, item) not yet in ``store``; returns how many rows were added.
+
+    ``model_factory()`` is called once, only if some LLM cell still has work. ``on_progress()``
+    is called after each finished cell and every 25 rows (to rewrite the summary).
+    """
     from tqdm import tqdm
 
-    prompt_grammar = ltl_gbnf(None) if any(v.prompt_grammar for v in variants) else None
-    results: list[ItemResult] = []
-    total = reruns * len(variants) * len(shots) * n
+    splits: dict[tuple[str, int], Split] = {}
+    retrievers: dict[tuple[str, int], Retriever] = {}
+    work = []
+    for cell in cells:
+        key = (cell.split, cell.rerun)
+        if key not in splits:
+            splits[key] = draw(items, cell.split, n, cell.rerun, seed)
+        todo = [
+            item
+            for item in splits[key].evaluated
+            if (cell.split, cell.variant.name, cell.shots, cell.rerun, item.row) not in store.done
+        ]
+        if todo:
+            work.append((cell, todo))
+    total = sum(len(todo) for _, todo in work)
+    if not total:
+        return 0
+    model = None
+    if any(cell.variant.uses_model for cell, _ in work):
+        model = model_factory()
     bar = tqdm(total=total, unit="item", disable=not progress, dynamic_ncols=True)
-    for rerun in range(reruns):
-        split = sample_split(items, n, max(shots), seed + rerun)
-        retriever = Retriever(split.pool) if any(v.retrieved for v in variants) else None
-        for variant in variants:
-            for k in shots:
-                bar.set_description(f"rerun {rerun + 1}/{reruns} {variant.name} {k}-shot")
-                correct = 0
-                for done, item in enumerate(split.evaluated, start=1):
-                    if variant.retrieved and retriever is not None:
-                        examples = retriever.nearest(lift(item.sentence, item.phrases)[0], k)
-                    else:
-                        examples = split.shots[:k]
-                    translation = translate_item(
-                        model,
-                        item,
-                        variant,
-                        examples,
-                        prompt_grammar=prompt_grammar if variant.prompt_grammar else None,
-                        max_tokens=max_tokens,
-                    )
-                    accurate, error = score(item, translation)
-                    correct += accurate
-                    result = ItemResult(
-                        rerun=rerun,
-                        variant=variant.name,
-                        shots=k,
-                        row=item.row,
-                        source_id=item.source_id,
-                        sentence=item.sentence,
-                        ground_truth=item.ltl,
-                        output=translation.text,
-                        valid=translation.valid,
-                        accurate=accurate,
-                        error=error,
-                        seconds=round(translation.seconds, 4),
-                        prompt_tokens=translation.prompt_tokens,
-                        completion_tokens=translation.completion_tokens,
-                        repaired=translation.repaired,
-                    )
-                    results.append(result)
-                    if on_result is not None:
-                        on_result(result)
-                    bar.set_postfix(acc=f"{correct / done:.0%}")
-                    bar.update(1)
+    added = 0
+    for cell, todo in work:
+        split = splits[(cell.split, cell.rerun)]
+        needs_retriever = cell.variant.retrieved or not cell.variant.uses_model
+        if needs_retriever and (cell.split, cell.rerun) not in retrievers:
+            retrievers[(cell.split, cell.rerun)] = Retriever(split.pool)
+        retriever = retrievers.get((cell.split, cell.rerun))
+        bar.set_description(
+            f"{cell.split} r{cell.rerun} {cell.variant.name} {cell.shots}-shot"
+        )
+        for item in todo:
+            tokens = (0, 0)
+            repaired = False
+            if not cell.variant.uses_model:
+                start = time.perf_counter()
+                output = baseline_output(retriever, item, cell.variant.baseline)
+                seconds = time.perf_counter() - start
+            else:
+                if cell.variant.retrieved:
+                    examples = retriever.nearest(lift(item.sentence, item.phrases)[0], cell.shots)
+                else:
+                    examples = split.shots[: cell.shots]
+                translation = translate_item(
+                    model, item, cell.variant, examples, max_tokens=max_tokens
+                )
+                output, seconds = translation.text, translation.seconds
+                tokens = (translation.prompt_tokens, translation.completion_tokens)
+                repaired = translation.repaired
+            checked = check_output(output, item)
+            store.append(
+                Row(
+                    item_id=item.row,
+                    variant=cell.variant.name,
+                    shots=cell.shots,
+                    rerun=cell.rerun,
+                    output=output,
+                    valid_syntactic=checked.valid_syntactic,
+                    valid_grounded=checked.valid_grounded,
+                    equivalent=checked.equivalent,
+                    seconds=round(seconds, 4),
+                    split=cell.split,
+                    ground_truth=item.ltl,
+                    error=checked.error,
+                    prompt_tokens=tokens[0],
+                    completion_tokens=tokens[1],
+                    repaired=repaired,
+                )
+            )
+            added += 1
+            bar.update(1)
+            if on_progress is not None and added % 25 == 0:
+                on_progress()
+        if on_progress is not None:
+            on_progress()
     bar.close()
-    return results
+    return added
+
+
+# ---------------------------------------------------------------------------------- statistics
+
+Z95 = 1.959963984540054
+
+
+def wilson(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval (as fractions) for ``successes`` out of ``trials``."""
+    if trials <= 0:
+        return (0.0, 1.0)
+    if not 0 <= successes <= trials:
+        raise ValueError("need 0 <= successes <= trials")
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == trials else min(1.0, centre + half)
+    return (lo, hi)
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value from the discordant counts ``b`` and ``c``."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
 
 
 # ------------------------------------------------------------------------------------- summary
 
 
 @dataclass(frozen=True)
-class Cell:
-    """Mean ± std over reruns of one (variant, shots) cell."""
+class Summary:
+    """One (split, variant, shots) cell over its reruns."""
 
+    split: str
     variant: str
     shots: int
-    validity: tuple[float, float]
-    accuracy: tuple[float, float]
-    seconds: float
-    runs: int
+    per_rerun: tuple[tuple[int, int], ...]  # (rerun, items)
+    accuracy_runs: tuple[float, ...]  # % per rerun
+    equivalent: int
+    syntactic: int
+    grounded: int
     items: int
-    repaired: int = 0
+    ms: float
+    repaired: int
+
+    def rate(self, count: int) -> tuple[float, float, float]:
+        lo, hi = wilson(count, self.items)
+        return 100.0 * count / self.items, 100.0 * lo, 100.0 * hi
 
 
-def _mean_std(values: Sequence[float]) -> tuple[float, float]:
-    mean = statistics.fmean(values)
-    return mean, statistics.stdev(values) if len(values) > 1 else 0.0
+def _variant_order(name: str) -> int:
+    return ALL_VARIANTS.index(name) if name in ALL_VARIANTS else len(ALL_VARIANTS)
 
 
-def summarize(results: Sequence[ItemResult]) -> list[Cell]:
-    by_run: dict[tuple[str, int], dict[int, list[ItemResult]]] = defaultdict(
-        lambda: defaultdict(list)
-    )
-    for r in results:
-        by_run[(r.variant, r.shots)][r.rerun].append(r)
-    order = {v: i for i, v in enumerate(ALL_VARIANTS)}
-    cells = []
-    for (variant, k), runs in sorted(
-        by_run.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0][0], kv[0][1])
+def summarize(rows: Iterable[Row]) -> list[Summary]:
+    cells: dict[tuple[str, str, int], dict[int, list[Row]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        cells[(r.split, r.variant, r.shots)][r.rerun].append(r)
+    out = []
+    for (split, variant, shots), runs in sorted(
+        cells.items(),
+        key=lambda kv: (SPLITS.index(kv[0][0]) if kv[0][0] in SPLITS else 9, -kv[0][2],
+                        _variant_order(kv[0][1]), kv[0][1]),
     ):
-        validity = [100.0 * sum(r.valid for r in rs) / len(rs) for rs in runs.values()]
-        accuracy = [100.0 * sum(r.accurate for r in rs) / len(rs) for rs in runs.values()]
-        seconds = statistics.fmean(r.seconds for rs in runs.values() for r in rs)
-        cells.append(
-            Cell(
+        flat = [r for rerun in sorted(runs) for r in runs[rerun]]
+        out.append(
+            Summary(
+                split=split,
                 variant=variant,
-                shots=k,
-                validity=_mean_std(validity),
-                accuracy=_mean_std(accuracy),
-                seconds=seconds,
-                runs=len(runs),
-                items=sum(len(rs) for rs in runs.values()),
-                repaired=sum(r.repaired for rs in runs.values() for r in rs),
+                shots=shots,
+                per_rerun=tuple((rerun, len(runs[rerun])) for rerun in sorted(runs)),
+                accuracy_runs=tuple(
+                    100.0 * sum(r.equivalent for r in runs[k]) / len(runs[k]) for k in sorted(runs)
+                ),
+                equivalent=sum(r.equivalent for r in flat),
+                syntactic=sum(r.valid_syntactic for r in flat),
+                grounded=sum(r.valid_grounded for r in flat),
+                items=len(flat),
+                ms=1000.0 * statistics.fmean(r.seconds for r in flat),
+                repaired=sum(r.repaired for r in flat),
             )
         )
-    return cells
+    return out
 
 
-def _pm(value: tuple[float, float], runs: int) -> str:
-    return f"{value[0]:.1f} ± {value[1]:.1f}" if runs > 1 else f"{value[0]:.1f}"
+@dataclass(frozen=True)
+class Paired:
+    """Exact McNemar test of two variants on the items both were run on (same rerun)."""
+
+    split: str
+    shots: int
+    a: str
+    b: str
+    shared: int
+    a_only: int
+    b_only: int
+    p: float
 
 
-def _paper_cell(variant: str) -> tuple[str, str]:
-    if variant in ("F", "F+P", "F+C", "F+P+C"):
-        validity = "100" if "C" in variant.split("+") else "n/a†"
-        return validity, "57-77 / 64-93†"
-    return "—", "— (not in the paper)"
+def paired_tests(
+    rows: Iterable[Row], pairs: Sequence[tuple[str, str]] | None = None
+) -> list[Paired]:
+    """McNemar tests between variants of the same split and shot count, on shared items."""
+    outcome: dict[tuple[str, int, str], dict[tuple[int, int], bool]] = defaultdict(dict)
+    for r in rows:
+        outcome[(r.split, r.shots, r.variant)][(r.rerun, r.item_id)] = r.equivalent
+    groups: dict[tuple[str, int], list[str]] = defaultdict(list)
+    for split, shots, variant in outcome:
+        groups[(split, shots)].append(variant)
+    tests = []
+    for (split, shots), variants in sorted(groups.items(), key=lambda kv: (kv[0][0], -kv[0][1])):
+        variants = sorted(variants, key=lambda v: (_variant_order(v), v))
+        candidates = pairs if pairs is not None else list(itertools.combinations(variants, 2))
+        for a, b in candidates:
+            if a not in variants or b not in variants:
+                continue
+            ra, rb = outcome[(split, shots, a)], outcome[(split, shots, b)]
+            shared = sorted(set(ra) & set(rb))
+            if not shared:
+                continue
+            a_only = sum(ra[k] and not rb[k] for k in shared)
+            b_only = sum(rb[k] and not ra[k] for k in shared)
+            tests.append(Paired(split, shots, a, b, len(shared), a_only, b_only,
+                                mcnemar_exact(a_only, b_only)))
+    return tests
 
 
-def markdown_table(cells: Sequence[Cell], *, model_name: str, command: str) -> str:
+def _pct(value: tuple[float, float, float]) -> str:
+    return f"{value[0]:.1f} [{value[1]:.1f}–{value[2]:.1f}]"
+
+
+def _accuracy(s: Summary) -> str:
+    if len(s.accuracy_runs) > 1:
+        sd = statistics.stdev(s.accuracy_runs)
+        return f"{statistics.fmean(s.accuracy_runs):.1f} ± {sd:.1f} ({_pct(s.rate(s.equivalent))})"
+    return _pct(s.rate(s.equivalent))
+
+
+def _reach(s: Summary) -> str:
+    sizes = {n for _, n in s.per_rerun}
+    if len(sizes) == 1:
+        return f"{sizes.pop()} × {len(s.per_rerun)}"
+    return "+".join(str(n) for _, n in s.per_rerun)
+
+
+EXTENSION_LABELS = {
+    "F+P+C+L": "F+P+C+L (oracle lifting)",
+    "F+P+C+L+R": "F+P+C+L+R (oracle lifting, retrieved shots)",
+    "NN-copy": "NN-copy (no LLM: nearest pool item's formula)",
+    "lookup": "lookup (no LLM: identical lifted sentence in the pool)",
+}
+
+
+def markdown_summary(rows: Sequence[Row], *, source: str = ITEMS_CSV) -> str:
+    """The paper's table beside ours, the extension rows apart, and the paired tests."""
+    summaries = summarize(rows)
+    ours = {(s.variant, s.shots): s for s in summaries if s.split == "random"
+            and s.variant in PAPER_VARIANTS}
     lines = [
-        f"NL->LTL on navi, model `{model_name}`; mean ± std over reruns.",
+        "# Experiment 1 — NL→LTL on the navi set: the paper's table beside ours",
         "",
-        f"Command: `{command}`",
+        f"Generated by `scripts/bench_nl2ltl summarize` from `{source}` ({len(rows)} per-item "
+        "rows); do not edit by hand.",
         "",
-        "| Variant | Shots | Validity % | Accuracy % | s / item | runs × items | completed* | "
-        "Paper validity % | Paper accuracy % (Gemma 3 27B / GPT-4) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
+        "Accuracy: mean ± sd over reruns (the paper's form), then the pooled share over all of "
+        "the cell's items with its Wilson 95 % interval in brackets. Validity (syntactic) = the "
+        "paper's metric: parses under the LTL grammar with any identifier. Validity (grounded) "
+        "= also uses only the item's propositions. n × reruns = items per rerun × reruns "
+        "(uneven reruns listed one by one). Paper: Choe et al., appendix table 'Experiment I "
+        "Full Results' (mean ± sd over 3 reruns of 500 items); their model is Gemma 3 27B, ours "
+        f"is {OUR_MODEL} (base, Q4_K_M GGUF, llama.cpp, 1 CPU thread).",
+        "",
+        "## Paper protocol (random split; F, F+P, F+C, F+P+C)",
+        "",
+        "| Shots | Variant | Paper model | Paper accuracy % | Paper validity % | Paper ms | "
+        "Our model | Our accuracy % | Our validity % (syntactic) | Our validity % (grounded) "
+        "| Our ms | n × reruns |",
+        "| ---: | --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |",
     ]
-    for c in cells:
-        paper_validity, paper_accuracy = _paper_cell(c.variant)
-        lines.append(
-            f"| {c.variant} | {c.shots} | {_pm(c.validity, c.runs)} | {_pm(c.accuracy, c.runs)} | "
-            f"{c.seconds:.2f} | {c.runs} × {c.items // max(c.runs, 1)} | {c.repaired} | "
-            f"{paper_validity} | {paper_accuracy} |"
-        )
+    for cell in sorted(PAPER, key=lambda c: -c.shots):
+        s = ours.get((cell.variant, cell.shots)) if cell.model == "Gemma 3 27B" else None
+        if s is None:
+            mine = "| — | not run | — | — | — | — |" if cell.model == "Gemma 3 27B" else (
+                "| — | — | — | — | — | — |")
+        else:
+            mine = (f"| {OUR_MODEL} | {_accuracy(s)} | {_pct(s.rate(s.syntactic))} | "
+                    f"{_pct(s.rate(s.grounded))} | {s.ms:.0f} | {_reach(s)} |")
+        lines.append(f"| {cell.shots} | {cell.variant} | {cell.model} | {cell.accuracy} | "
+                     f"{cell.validity} | {cell.ms} {mine}")
+    extension = [s for s in summaries if (s.split, s.variant) not in
+                 {("random", v) for v in PAPER_VARIANTS}]
     lines += [
         "",
-        "*completed: constrained answers cut off by the token limit (the model looped) and "
-        "finished by `nl2tl.complete_cut_answer` (longest prefix closed by an atom and `)`); they "
-        "count as valid and are almost never accurate.",
+        "## Extensions (not in the paper)",
         "",
-        "†" + PAPER_NOTE,
+        "L = ORACLE lifting: the dataset's gold proposition spans are replaced by placeholders "
+        "before the model sees the sentence (a deployed system would have to predict them). "
+        "R = the k most similar pool items as shots. Split `disjoint` = template-disjoint: no "
+        "evaluated item shares its lifted sentence or its lifted formula with the retrieval "
+        "pool; split `random` = the paper's draw (pool = every non-evaluated item). The no-LLM "
+        "baselines run on the same items as the LLM rows of their split.",
+        "",
+        "| Split | Variant | Shots | Accuracy % | Validity % (syntactic) | "
+        "Validity % (grounded) | ms | n × reruns |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for s in extension:
+        label = EXTENSION_LABELS.get(s.variant, s.variant)
+        shots = "—" if s.shots == 0 else str(s.shots)
+        lines.append(f"| {s.split} | {label} | {shots} | {_accuracy(s)} | "
+                     f"{_pct(s.rate(s.syntactic))} | {_pct(s.rate(s.grounded))} | {s.ms:.1f} | "
+                     f"{_reach(s)} |")
+    if not extension:
+        lines.append("| — | not run | | | | | | |")
+    tests = paired_tests(rows)
+    lines += [
+        "",
+        "## Paired tests (exact McNemar, same items and reruns)",
+        "",
+        "| Split | Shots | A | B | shared items | only A correct | only B correct | p |",
+        "| --- | ---: | --- | --- | ---: | ---: | ---: | ---: |",
+    ]
+    for t in tests:
+        shots = "—" if t.shots == 0 else str(t.shots)
+        lines.append(f"| {t.split} | {shots} | {t.a} | {t.b} | {t.shared} | {t.a_only} | "
+                     f"{t.b_only} | {t.p:.3g} |")
+    repaired = sum(r.repaired for r in rows)
+    lines += [
+        "",
+        f"Constrained answers cut by the token limit and closed by `nl2tl.complete_cut_answer`: "
+        f"{repaired} (they count as produced by the method).",
         "",
     ]
     return "\n".join(lines)
+
+
+def write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def write_summary(out: str | Path) -> str:
+    """Regenerate ``<out>/summary.md`` from ``<out>/items.csv``; returns the text."""
+    folder = Path(out)
+    rows = read_rows(folder / ITEMS_CSV)
+    text = markdown_summary(rows, source=str(folder / ITEMS_CSV))
+    write_atomic(folder / SUMMARY_MD, text)
+    return text
 
 
 # ------------------------------------------------------------------------------------ coverage
@@ -540,6 +1010,8 @@ def _int_list(text: str) -> list[int]:
         ) from exc
     if not values or min(values) < 0:
         raise argparse.ArgumentTypeError("shot counts must be non-negative integers")
+    if max(values) > SHOT_POOL:
+        raise argparse.ArgumentTypeError(f"at most {SHOT_POOL} shots (the reserved shot pool)")
     return values
 
 
@@ -553,29 +1025,34 @@ def _variant_list(text: str) -> list[Variant]:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bench_nl2ltl",
-        description="NL->LTL translation benchmark (paper Table I) on the navi dataset.",
+        description="NL->LTL translation benchmark (paper Table I) on the navi dataset. "
+        "Resumable: rows already in <out>/items.csv are skipped.",
     )
     parser.add_argument(
-        "mode", nargs="?", default="run", choices=("run", "coverage", "crosscheck", "table")
+        "mode", nargs="?", default="run", choices=("run", "summarize", "coverage", "crosscheck")
     )
+    parser.add_argument("target", nargs="?", default=None,
+                        help="summarize: the results folder (default: --out)")
     parser.add_argument(
         "--variants",
         type=_variant_list,
-        default=_variant_list("F,F+P,F+C,F+P+C"),
-        help="comma-separated, from F, F+P, F+C, F+P+C, plus +L (lifted) and +R (retrieved "
-        "shots), e.g. F+P+C+L,F+P+C+L+R (default: F,F+P,F+C,F+P+C)",
+        default=_variant_list(",".join(PAPER_VARIANTS)),
+        help="comma-separated: F, F+P, F+C, F+P+C (the paper's), +L (oracle lifting), +R "
+        "(retrieved shots), NN-copy, lookup (no-LLM baselines); default: F,F+P,F+C,F+P+C",
     )
-    parser.add_argument("--shots", type=_int_list, default=[5, 20], help="default: 5,20")
-    parser.add_argument("--n", type=int, default=500, help="items per run (default 500)")
+    parser.add_argument("--shots", type=_int_list, default=[20, 5],
+                        help="shot counts, run in this order (default: 20,5)")
+    parser.add_argument("--n", type=int, default=500, help="items per rerun (default 500)")
     parser.add_argument("--reruns", type=int, default=3, help="reruns with new items and shots")
+    parser.add_argument("--split", choices=SPLITS, default="random",
+                        help="random: the paper's draw; disjoint: template-disjoint (for +R)")
     parser.add_argument("--model", default=None, help="GGUF path (default: Gemma 3 270M base)")
     parser.add_argument("--data", default=None, help="navi jsonl (default: data/nl2ltl/navi)")
-    parser.add_argument("--out", default="results/nl2ltl", help="output folder")
+    parser.add_argument("--out", default="docs/results/exp1", help="results folder")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None, help="llama.cpp threads")
-    parser.add_argument("--max-tokens", type=int, default=96)
+    parser.add_argument("--max-tokens", type=int, default=64)
     parser.add_argument("--sample", type=int, default=None, help="crosscheck: only this many pairs")
-    parser.add_argument("--csv", default=None, help="table: re-render the summary of this CSV")
     parser.add_argument("--no-progress", action="store_true")
     return parser
 
@@ -583,60 +1060,31 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    args.argv = argv
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        items = load_navi(args.data)
-    except DatasetError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        if args.mode == "table":
-            return _main_table(args)
+        if args.mode == "summarize":
+            folder = Path(args.target or args.out)
+            if not (folder / ITEMS_CSV).is_file():
+                raise ValueError(f"no {ITEMS_CSV} in {folder}")
+            print(write_summary(folder))
+            return 0
+        try:
+            items = load_navi(args.data)
+        except DatasetError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         if args.mode == "crosscheck":
             return _main_crosscheck(args, items)
-        model = LlamaCppModel(args.model, n_threads=args.threads)
         if args.mode == "coverage":
-            return _main_coverage(model, items)
-        return _main_run(args, model, items)
+            return _main_coverage(LlamaCppModel(args.model, n_threads=args.threads), items)
+        return _main_run(args, items, argv)
     except (LanguageModelError, eq.LtlEquivalenceError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print("interrupted (rows so far are kept; rerun the same command to resume)",
+              file=sys.stderr)
         return 130
-
-
-def read_results(path: str | Path) -> list[ItemResult]:
-    """Per-item CSV written by a run -> results (to re-render a summary)."""
-    types = {f.name: f.type for f in dataclasses.fields(ItemResult)}
-    results = []
-    with Path(path).open(encoding="utf-8", newline="") as handle:
-        for row in csv.DictReader(handle):
-            values: dict[str, Any] = {}
-            for name, kind in types.items():
-                raw = row.get(name, "")
-                if kind in ("bool", bool):
-                    values[name] = raw == "True"
-                elif kind in ("int", int):
-                    values[name] = int(raw or 0)
-                elif kind in ("float", float):
-                    values[name] = float(raw or 0.0)
-                else:
-                    values[name] = raw
-            results.append(ItemResult(**values))
-    return results
-
-
-def _main_table(args: argparse.Namespace) -> int:
-    if not args.csv:
-        raise ValueError("table needs --csv PATH (a per-item CSV of an earlier run)")
-    results = read_results(args.csv)
-    name = args.model or "gemma-3-270m-q4_k_m.gguf"
-    print(
-        markdown_table(summarize(results), model_name=Path(name).name, command=f"(from {args.csv})")
-    )
-    return 0
 
 
 def _main_coverage(model: LlamaCppModel, items: Sequence[NaviItem]) -> int:
@@ -666,43 +1114,33 @@ def _main_crosscheck(args: argparse.Namespace, items: Sequence[NaviItem]) -> int
     return 0 if not report["disagreements"] else 1
 
 
-def _main_run(args: argparse.Namespace, model: LlamaCppModel, items: Sequence[NaviItem]) -> int:
+def _main_run(args: argparse.Namespace, items: Sequence[NaviItem], argv: Sequence[str]) -> int:
     if args.n < 1 or args.reruns < 1:
         raise ValueError("--n and --reruns must be >= 1")
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    csv_path = out / f"nl2ltl_items_{stamp}.csv"
-    md_path = out / f"nl2ltl_summary_{stamp}.md"
-    command = "scripts/bench_nl2ltl " + " ".join(shlex.quote(a) for a in args.argv)
-    fields = list(ItemResult.__dataclass_fields__)
-    with csv_path.open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.DictWriter(handle, fieldnames=fields)
-        writer.writeheader()
-
-        def write(result: ItemResult) -> None:
-            writer.writerow({f: getattr(result, f) for f in fields})
-            handle.flush()
-
-        results = run_benchmark(
-            model,
+    store = ResultStore(out / ITEMS_CSV)
+    cells = plan(args.split, args.variants, args.shots, args.reruns)
+    print("scripts/bench_nl2ltl " + " ".join(shlex.quote(a) for a in argv), file=sys.stderr)
+    try:
+        added = run_cells(
             items,
-            args.variants,
-            args.shots,
+            cells,
             args.n,
-            args.reruns,
+            store,
+            model_factory=lambda: LlamaCppModel(args.model, n_threads=args.threads),
             seed=args.seed,
             max_tokens=args.max_tokens,
             progress=not args.no_progress,
-            on_result=write,
+            on_progress=lambda: write_summary(out),
         )
-    table = markdown_table(summarize(results), model_name=model.name, command=command)
-    md_path.write_text(table, encoding="utf-8")
-    print(table)
-    print(f"per-item CSV: {csv_path}\nsummary: {md_path}")
-    constrained_invalid = [r for r in results if "C" in r.variant.split("+") and not r.valid]
-    if constrained_invalid:
-        print(f"WARNING: {len(constrained_invalid)} invalid constrained answers", file=sys.stderr)
+    finally:
+        store.close()
+    text = write_summary(out)
+    print(text)
+    print(f"{added} new rows; per-item CSV: {out / ITEMS_CSV}; summary: {out / SUMMARY_MD}")
+    bad = [r for r in store.rows if "C" in r.variant.split("+") and not r.valid_grounded]
+    if bad:
+        print(f"WARNING: {len(bad)} constrained answers are not grounded-valid", file=sys.stderr)
     return 0
 
 

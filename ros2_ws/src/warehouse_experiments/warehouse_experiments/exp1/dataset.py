@@ -164,7 +164,7 @@ def default_data_dir() -> Path:
             share = Path(get_package_share_directory("warehouse_experiments")) / "data" / "nl2ltl"
             if share.is_dir():
                 return share
-        except PackageNotFoundError:
+        except (PackageNotFoundError, OSError):  # not installed / no AMENT_PREFIX_PATH
             pass
     except ImportError:
         pass
@@ -243,3 +243,60 @@ def sample_split(items: Sequence[NaviItem], n: int, n_shots: int, seed: int) -> 
     pool = [items[i] for i in order[n:]]
     shots = pool[:n_shots]
     return Split(evaluated=evaluated, shots=shots, pool=pool)
+
+
+def protocol_split(items: Sequence[NaviItem], n: int, n_shots: int, seed: int) -> Split:
+    """The paper's protocol draw, stable under growing ``n`` (so a run can be extended).
+
+    One shuffle per seed: its first ``n_shots`` items are the few-shot examples (a k-shot
+    prompt uses the first k of them), the next ``n`` are evaluated. Raising ``n`` keeps the
+    shots and the items already evaluated; ``pool`` is every item that is not evaluated.
+    """
+    if n < 1 or n_shots < 0:
+        raise ValueError("n must be >= 1 and n_shots >= 0")
+    if n + n_shots > len(items):
+        raise ValueError(f"n + shots = {n + n_shots} exceeds the {len(items)} items available")
+    order = list(range(len(items)))
+    random.Random(seed).shuffle(order)
+    shots = [items[i] for i in order[:n_shots]]
+    evaluated = [items[i] for i in order[n_shots : n_shots + n]]
+    taken = set(order[n_shots : n_shots + n])
+    pool = [items[i] for i in order if i not in taken]
+    return Split(evaluated=evaluated, shots=shots, pool=pool)
+
+
+def templates(item: NaviItem) -> tuple[str, str]:
+    """(lifted sentence, lifted formula): the item's template, proposition names lifted away."""
+    return lifted_pair(item)
+
+
+def template_disjoint_split(
+    items: Sequence[NaviItem], n: int, seed: int, *, held_out: float = 0.25
+) -> Split:
+    """Evaluated items whose templates never occur in the retrieval pool.
+
+    A random ``held_out`` share of the distinct lifted formulas is held out; candidates are
+    the items with a held-out lifted formula; the pool is every item whose lifted formula is
+    not held out AND whose lifted sentence is no candidate's lifted sentence. So no evaluated
+    item shares its lifted sentence or its lifted formula with any pool item. The evaluated
+    items are the first ``n`` shuffled candidates (stable under growing ``n``); ``shots`` is
+    empty (retrieval picks each item's examples from ``pool``).
+    """
+    if n < 1 or not 0.0 < held_out < 1.0:
+        raise ValueError("n must be >= 1 and 0 < held_out < 1")
+    keys = [templates(item) for item in items]
+    formulas = sorted({f for _, f in keys})
+    rng = random.Random(seed)
+    rng.shuffle(formulas)
+    held = set(formulas[: max(1, round(held_out * len(formulas)))])
+    candidates = [i for i, (_, f) in enumerate(keys) if f in held]
+    rng.shuffle(candidates)
+    if n > len(candidates):
+        raise ValueError(f"n = {n} exceeds the {len(candidates)} held-out-template items")
+    candidate_sentences = {keys[i][0] for i in candidates}
+    pool = [
+        item
+        for item, (s, f) in zip(items, keys, strict=True)
+        if f not in held and s not in candidate_sentences
+    ]
+    return Split(evaluated=[items[i] for i in candidates[:n]], shots=[], pool=pool)
