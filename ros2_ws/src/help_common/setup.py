@@ -1,6 +1,5 @@
 """Build script of the help_common ament_python package."""
 
-from glob import glob
 
 from setuptools import find_packages, setup
 
@@ -18,7 +17,10 @@ setup(
     zip_safe=True,
     maintainer="Warehouse Help maintainers",
     maintainer_email="maintainers@warehouse-help.dev",
-    description="The fleet's wire contract: topic and service names, QoS profiles, message conversions, protocol constants and capability parsing.",
+    description=(
+        "The fleet's wire contract: topic and service names, QoS profiles, message "
+        "conversions, protocol constants and capability parsing."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

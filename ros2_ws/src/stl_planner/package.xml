@@ -11,9 +11,13 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>help_msgs</exec_depend>
+  <exec_depend>help_common</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- pip (in the project venv): pyomo, highspy, numpy -->
 
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-pyomo</exec_depend>
+  <exec_depend>python3-highspy</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

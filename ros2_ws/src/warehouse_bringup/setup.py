@@ -21,7 +21,10 @@ setup(
     zip_safe=True,
     maintainer="Warehouse Help maintainers",
     maintainer_email="maintainers@warehouse-help.dev",
-    description="Bringup of the warehouse fleet: the process launcher with supervision, launch files, fleet and scenario files.",
+    description=(
+        "Bringup of the warehouse fleet: the process launcher with supervision, launch "
+        "files, fleet and scenario files."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -20,7 +20,10 @@ setup(
     zip_safe=True,
     maintainer="Warehouse Help maintainers",
     maintainer_email="maintainers@warehouse-help.dev",
-    description="Experiments 1 (NL to LTL) and 2 (fleet help trials), benchmarks and the fleet observer harness.",
+    description=(
+        "Experiments 1 (NL to LTL) and 2 (fleet help trials), benchmarks and the fleet "
+        "observer harness."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -9,11 +9,21 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>help_msgs</exec_depend>
+  <exec_depend>help_common</exec_depend>
   <exec_depend>stl_planner</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
 
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-transformers</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -8,12 +8,13 @@ from __future__ import annotations
 from typing import Any
 
 from help_common import names
+from help_common.capabilities import default_capabilities
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
     "robot_id": ("", "robot id; must equal the namespace ('' = the namespace)"),
     "robot_type": ("forklift", "e.g. forklift, mobile_picker"),
     "start_cell": ([0, 0], "[x, y] start cell (also the cell while no /world/state arrives)"),
-    "capabilities": ("can navigate; can lift pallets", "NL capabilities"),
+    "capabilities": (default_capabilities("forklift"), "NL capabilities"),
     "tasks": (None, "own tasks, one STL formula each"),
     "map_file": ("", "map YAML ('' = stl_planner's default map)"),
     "strategy": ("optimal", "offer selection: optimal | closest | first"),

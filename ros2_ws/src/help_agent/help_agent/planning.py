@@ -16,10 +16,10 @@ move, so a path through it could never be executed.
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 
 from help_agent.reasoning import HelpSite
+from stl_planner.formula import conjoin_texts
 
 Cell = tuple[int, int]
 
@@ -30,10 +30,7 @@ REQUESTER_REGION = "requester_site"
 
 def task_spec(tasks: Sequence[str]) -> str:
     """One conjunction of the robot's task formulas ("" when it has none)."""
-    parts = [t.strip() for t in tasks if t and t.strip()]
-    if len(parts) <= 1:
-        return parts[0] if parts else ""
-    return " & ".join(f"({p})" for p in parts)
+    return conjoin_texts(tasks)
 
 
 def planner_spec(tasks: Sequence[str]) -> str:
@@ -58,18 +55,7 @@ def check_tasks(tasks: Sequence[str], regions: Iterable[str]) -> str:
 
 def distances(grid, source: Cell, blocked: Iterable[Cell] = ()) -> dict[Cell, int]:
     """BFS step distances from ``source`` over free cells, never entering ``blocked``."""
-    stop = set(map(tuple, blocked)) - {tuple(source)}
-    if not stop:
-        return dict(grid.distances_from(tuple(source)))
-    dist = {tuple(source): 0}
-    queue = deque(dist)
-    while queue:
-        cur = queue.popleft()
-        for nxt in grid.neighbors(cur):
-            if nxt not in dist and nxt not in stop:
-                dist[nxt] = dist[cur] + 1
-                queue.append(nxt)
-    return dist
+    return dict(grid.distances_from(tuple(source), blocked))
 
 
 def _narrow(grid, cell: Cell) -> bool:

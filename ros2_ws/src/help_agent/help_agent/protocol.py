@@ -28,8 +28,11 @@ import math
 from collections import OrderedDict
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from enum import IntEnum, StrEnum
+from enum import StrEnum
 from typing import Any
+
+from help_common.constants import AckResult, Decision
+from help_common.types import Offer
 
 Cell = tuple[int, int]
 DistanceFn = Callable[[Cell, Cell], "float | int | None"]
@@ -56,45 +59,6 @@ def parse_strategy(value: str | Strategy) -> Strategy:
         raise ValueError(
             f"unknown strategy {value!r}; expected one of {', '.join(STRATEGIES)}"
         ) from None
-
-
-class Decision(IntEnum):
-    """Requester decisions; values equal help_msgs/HelpConfirmation constants."""
-
-    ACCEPT = 1
-    REJECT = 2
-    CANCEL = 3
-
-
-class AckResult(IntEnum):
-    """Helper answers; values equal help_msgs/HelpAck constants."""
-
-    COMMITTED = 1
-    REFUSED = 2
-    RELEASED = 3
-    COMPLETED = 4
-
-
-@dataclass(frozen=True)
-class Offer:
-    """One answer to a help request, as the selection rules need it."""
-
-    helper_id: str
-    can_help: bool
-    tau_help: int = 0
-    tau_new: int = 0
-    helper_cell: Cell | None = None
-    distance_to_conflict: int | None = None
-    request_id: str = ""
-    arrival: int = 0              # arrival order at the requester, 0 = first
-    received_at: float = 0.0
-    decline_reason: str = ""
-    payload: Any = field(default=None, compare=False, repr=False)  # the node's message
-
-    @property
-    def cost(self) -> int:
-        """The paper's price of an offer: requester wait plus helper delay."""
-        return int(self.tau_help) + int(self.tau_new)
 
 
 def _distance_of(offer: Offer, conflict_cell: Cell, distance: DistanceFn | None) -> float:

@@ -29,53 +29,17 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from help_common.capabilities import CAPABILITY_PHRASES, ability_of, parse_capabilities
+
 Cell = tuple[int, int]
 LogFn = Callable[[dict], None]
 
 BACKENDS = ("template", "llm")
 
-#: Closed capability vocabulary: ability key -> the phrase used in requests and offers.
-CAPABILITY_PHRASES: dict[str, str] = {
-    "lift": "lift pallets",
-    "navigate": "navigate",
-    "push": "push objects",
-    "carry": "carry loads",
-}
-_ABILITY_WORDS: dict[str, tuple[str, ...]] = {
-    "lift": ("lift", "forklift", "raise", "pick up"),
-    "navigate": ("navigate", "drive", "move", "travel"),
-    "push": ("push",),
-    "carry": ("carry", "transport"),
-}
-_NEGATIONS = ("cannot", "can't", "can not", "unable", "not able", "no ", "without")
 
 
 def _norm(text: str) -> str:
     return " ".join(text.lower().split())
-
-
-def parse_capabilities(text: str) -> dict[str, bool]:
-    """Abilities an NL capability string states, e.g. ``{"navigate": True, "lift": False}``.
-
-    Clauses are split at ``;``, ``,``, ``.`` and ``and``; a clause with a negation word denies
-    every ability it names. Abilities not mentioned are absent (unknown).
-    """
-    result: dict[str, bool] = {}
-    for clause in re.split(r"[;,.]|\band\b|\bbut\b", _norm(text)):
-        clause = clause.strip()
-        if not clause:
-            continue
-        negated = any(n in f"{clause} " for n in _NEGATIONS)
-        for ability, words in _ABILITY_WORDS.items():
-            if any(re.search(rf"\b{re.escape(w)}", clause) for w in words):
-                result[ability] = not negated
-    return result
-
-
-def ability_of(phrase: str) -> str | None:
-    """Ability key of a capability phrase ('lift pallets' -> 'lift')."""
-    found = parse_capabilities(phrase)
-    return next(iter(found), None)
 
 
 def required_abilities(object_type: str, description: str) -> list[str]:

@@ -51,18 +51,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import rclpy
-from help_msgs.msg import (
-    Conflict,
-    GridCell,
-    HelpAck,
-    HelpConfirmation,
-    HelpOffer,
-    HelpRequest,
-    Region,
-    RobotState,
-    WorldState,
-)
-from help_msgs.srv import PlanPath
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
@@ -74,7 +62,6 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from help_agent import planning
-from help_common import names
 from help_agent.parameters import PARAMETERS, READ_ONLY_PARAMS, REASONER_PARAMS, RESET_PARAMS
 from help_agent.protocol import (
     STRATEGIES,
@@ -89,7 +76,6 @@ from help_agent.protocol import (
     SessionConfig,
     SessionEvent,
 )
-from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS, WORLD_QOS
 from help_agent.reasoning import (
     BACKENDS,
     ConflictInfo,
@@ -100,6 +86,20 @@ from help_agent.reasoning import (
     RobotProfile,
     make_reasoner,
 )
+from help_common import names
+from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS, WORLD_QOS
+from help_msgs.msg import (
+    Conflict,
+    GridCell,
+    HelpAck,
+    HelpConfirmation,
+    HelpOffer,
+    HelpRequest,
+    Region,
+    RobotState,
+    WorldState,
+)
+from help_msgs.srv import PlanPath
 
 Cell = tuple[int, int]
 

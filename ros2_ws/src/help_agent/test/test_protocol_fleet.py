@@ -23,15 +23,14 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from help_agent import planning
+from help_agent.protocol import Offer, rank_offers  # noqa: E402
+from help_common import names  # noqa: E402
 from help_msgs.msg import HelpAck, HelpConfirmation, HelpOffer  # noqa: E402
 from help_msgs.srv import PlanPath  # noqa: E402
-
-from help_agent import planning
-from help_common import names  # noqa: E402
-from warehouse_experiments.harness.fleet_client import FleetClient  # noqa: E402
-from help_agent.protocol import Offer, rank_offers  # noqa: E402
 from stl_planner import planner as stl_plan  # noqa: E402
 from stl_planner.gridmap import GridMap, default_map_path  # noqa: E402
+from warehouse_experiments.harness.fleet_client import FleetClient  # noqa: E402
 
 X_C = (7, 4)
 HORIZON = 35

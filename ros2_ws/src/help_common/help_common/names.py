@@ -7,12 +7,28 @@ namespace (a node started with namespace ``/forklift_1`` publishes ``state`` as
 
 from __future__ import annotations
 
+import re
+
 # Fleet-wide (absolute)
 HELP_REQUESTS = "/help/requests"          # help_msgs/HelpRequest, every robot subscribes
 WORLD_STATE = "/world/state"              # help_msgs/WorldState, simulator ground truth
 CLOCK = "/clock"                          # rosgraph_msgs/Clock, simulated time
 PLANNER_NAMESPACE = "planner"
-PLANNER_SERVICE = "/planner/plan_path"    # help_msgs/srv/PlanPath
+PLANNER_NODE_NAME = "planner"
+PLANNER_SERVICE_RELATIVE = "plan_path"    # inside the planner namespace
+PLANNER_SERVICE = f"/{PLANNER_NAMESPACE}/{PLANNER_SERVICE_RELATIVE}"   # help_msgs/srv/PlanPath
+
+# Simulator (node /warehouse_sim)
+SIMULATOR_NODE_NAME = "warehouse_sim"
+SIM_RESET_SERVICE = "~/reset"             # std_srvs/Trigger, relative to the simulator node
+SIM_STEP_SERVICE = "~/step"               # std_srvs/Trigger
+SIM_PAUSE_SERVICE = "~/pause"             # std_srvs/SetBool
+SIM_RESET = f"/{SIMULATOR_NODE_NAME}/reset"
+SIM_STEP = f"/{SIMULATOR_NODE_NAME}/step"
+SIM_PAUSE = f"/{SIMULATOR_NODE_NAME}/pause"
+
+# Conflict detector (one per robot, inside the robot's namespace)
+DETECTOR_NODE_NAME = "conflict_detector"
 
 # Per robot (relative to the robot's namespace)
 OFFERS = "help/offers"                    # help_msgs/HelpOffer, the requester's inbox
@@ -31,9 +47,24 @@ RESET_SERVICE = "~/reset"                 # std_srvs/Trigger, back to the start 
 ROBOT_NODE_NAME = "help_agent"
 
 
+_SEGMENT = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+#: Longest robot id accepted anywhere (ids become namespace segments and log keys).
+MAX_ROBOT_ID_LENGTH = 64
+
+
+def is_valid_robot_id(robot_id: object) -> bool:
+    """A robot id is one ROS name segment: a letter, then letters, digits or ``_`` (<= 64)."""
+    return (isinstance(robot_id, str) and 0 < len(robot_id) <= MAX_ROBOT_ID_LENGTH
+            and "__" not in robot_id and _SEGMENT.fullmatch(robot_id) is not None)
+
+
 def robot_topic(robot_id: str, relative_name: str) -> str:
-    """Absolute name of ``relative_name`` inside robot ``robot_id``'s namespace."""
-    robot = robot_id.strip("/")
-    if not robot or "/" in robot:
-        raise ValueError(f"robot id must be a single namespace segment, got {robot_id!r}")
+    """Absolute name of ``relative_name`` inside robot ``robot_id``'s namespace.
+
+    Raises ``ValueError`` for an id that is not a single valid name segment; callers that take
+    ids from the wire check ``is_valid_robot_id`` first.
+    """
+    robot = str(robot_id).strip("/")
+    if not is_valid_robot_id(robot):
+        raise ValueError(f"robot id must be a single ROS name segment, got {robot_id!r}")
     return f"/{robot}/{relative_name}"

@@ -1,4 +1,4 @@
-"""QoS profiles of the help protocol, chosen on purpose (see docs/protocol.md).
+"""QoS profiles of every topic of the system, one per topic, used by both ends.
 
 * Protocol messages (requests, offers, confirmations, acks): RELIABLE + VOLATILE, KEEP_LAST 50.
   Reliable because a lost message costs a whole bidding round; volatile because a robot that
@@ -7,11 +7,13 @@
   large fleet and several concurrent requests without dropping any.
 * Robot state: RELIABLE + TRANSIENT_LOCAL, depth 1. Late joiners (simulator, trial runner,
   ``ros2 topic echo``) must see the robot's current plan at once; only the latest matters.
+* World state: RELIABLE + TRANSIENT_LOCAL, depth 1, for the same reason (a robot or detector
+  that starts after the simulator gets the current ground truth at once).
 * Conflicts: RELIABLE + VOLATILE, depth 10. The detector re-reports a persisting conflict under a
   stable id, so old reports are worthless to a late joiner.
-* World state subscription: BEST_EFFORT, depth 1. A high-rate ground-truth stream where only the
-  newest sample matters; a best-effort reader matches the simulator whatever reliability and
-  durability it publishes with.
+* Camera image and info: RELIABLE + VOLATILE, depth 2: the detector processes the newest frames;
+  reliable so that a trial step's frame is not lost on loopback.
+* Clock: RELIABLE + VOLATILE, depth 1.
 * Events: RELIABLE + VOLATILE, depth 100 (a JSON log line per protocol step, for observers).
 """
 
@@ -19,23 +21,18 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-PROTOCOL_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=50,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-)
-STATE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-CONFLICT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-)
-WORLD_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1,
-    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
-)
-EVENTS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=100,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-)
+
+def _profile(depth: int, durability: DurabilityPolicy,
+             reliability: ReliabilityPolicy = ReliabilityPolicy.RELIABLE) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+PROTOCOL_QOS = _profile(50, DurabilityPolicy.VOLATILE)
+STATE_QOS = _profile(1, DurabilityPolicy.TRANSIENT_LOCAL)
+WORLD_QOS = _profile(1, DurabilityPolicy.TRANSIENT_LOCAL)
+CONFLICT_QOS = _profile(10, DurabilityPolicy.VOLATILE)
+CAMERA_QOS = _profile(2, DurabilityPolicy.VOLATILE)
+CLOCK_QOS = _profile(1, DurabilityPolicy.VOLATILE)
+EVENTS_QOS = _profile(100, DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = _profile(10, DurabilityPolicy.VOLATILE)

@@ -3,7 +3,8 @@
 uint8 COMMITTED=1                 # accepted and adopted the updated plan
 uint8 REFUSED=2                   # cannot do it any more (busy with another help, re-plan failed)
 uint8 RELEASED=3                  # acknowledges a REJECT or CANCEL
-uint8 COMPLETED=4                 # the help task has been carried out
+uint8 COMPLETED=4                 # the help task has been carried out (re-sent until acknowledged)
+uint8 FAILED=5                    # a committed helper gave up (reset, shutdown, simulator refused)
 
 std_msgs/Header header
 string request_id

@@ -10,6 +10,7 @@ uint8 PLAN_ERROR=4
 std_msgs/Header header
 string request_id
 string helper_id
+uint32 attempt                    # the request attempt this answers (HelpRequest.attempt)
 bool can_help                     # false: this is a decline, see decline_reason
 string offer_text                 # NL offer: capabilities used, location, what it will do
 string[] capabilities_used

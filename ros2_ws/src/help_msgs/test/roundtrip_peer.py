@@ -80,9 +80,10 @@ def _element(type_name: str, seed: int):
 
 def main() -> int:
     import rclpy
-    from help_msgs.srv import PlanPath
     from rclpy.executors import ExternalShutdownException
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from help_msgs.srv import PlanPath
 
     rclpy.init()
     node = rclpy.create_node("roundtrip_peer")

@@ -10,7 +10,7 @@ both MILP encodings share.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Union
 
@@ -263,6 +263,18 @@ def conjoin(*parts: Formula) -> Formula:
 
 # ---------------------------------------------------------------------------------------------
 # pick-and-place
+
+
+def conjoin_texts(parts: Iterable[str]) -> str:
+    """One conjunction of STL formula texts, each parenthesised ("" for none).
+
+    The one way to join task formulas: a bare ``" & "`` would bind wrongly as soon as a part
+    contains ``|`` or ``->``.
+    """
+    texts = [p.strip() for p in parts if p and p.strip()]
+    if len(texts) <= 1:
+        return texts[0] if texts else ""
+    return " & ".join(f"({t})" for t in texts)
 
 
 def pnp_terms(f: Formula) -> list[PickPlace]:

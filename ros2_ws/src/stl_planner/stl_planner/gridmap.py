@@ -144,8 +144,11 @@ class GridMap:
         if not isinstance(data, dict):
             raise MapError("map YAML must be a mapping with a 'grid' key")
         grid = data.get("grid")
+        if isinstance(grid, str):               # block string: grid: |
+            grid = [line.strip() for line in grid.splitlines() if line.strip()]
         if not isinstance(grid, list) or not grid:
-            raise MapError("map YAML needs 'grid': a non-empty list of rows like \"..#..\"")
+            raise MapError("map YAML needs 'grid': a non-empty list of row strings like "
+                           "[\"..#..\", ...] or a block string (grid: |) with one row per line")
         regions = data.get("regions") or {}
         if not isinstance(regions, dict):
             raise MapError("map 'regions' must be a mapping name -> list of [x, y]")
@@ -196,12 +199,15 @@ class GridMap:
         x, y = cell
         return [(x + dx, y + dy) for dx, dy in MOVES if (x + dx, y + dy) in self._free]
 
-    def distances_from(self, cell: Cell) -> dict[Cell, int]:
-        """BFS step distance from ``cell`` to every reachable free cell (cached)."""
+    def distances_from(self, cell: Cell, blocked: Iterable[Cell] = ()) -> dict[Cell, int]:
+        """BFS step distance from ``cell`` to every reachable free cell, never entering
+        ``blocked`` (the one BFS of the project; cached when nothing is blocked)."""
         cell = tuple(cell)
-        cached = self._dist_cache.get(cell)
-        if cached is not None:
-            return cached
+        stop = {tuple(b) for b in blocked} - {cell}
+        if not stop:
+            cached = self._dist_cache.get(cell)
+            if cached is not None:
+                return cached
         dist = {cell: 0} if cell in self._free else {}
         queue = deque(dist)
         free = self._free
@@ -211,10 +217,11 @@ class GridMap:
             x, y = cur
             for dx, dy in MOVES:
                 nxt = (x + dx, y + dy)
-                if nxt in free and nxt not in dist:
+                if nxt in free and nxt not in dist and nxt not in stop:
                     dist[nxt] = d
                     queue.append(nxt)
-        self._dist_cache[cell] = dist
+        if not stop:
+            self._dist_cache[cell] = dist
         return dist
 
     def distance(self, a: Cell, b: Cell) -> int | None:

@@ -8,7 +8,6 @@ import random
 import pytest
 
 from stl_planner import planner as planner_module
-from warehouse_experiments.bench.planner import make_instance
 from stl_planner.encodings import EncodingResult, Problem
 from stl_planner.encodings.compact import solve_compact
 from stl_planner.encodings.general import solve_general
@@ -17,6 +16,7 @@ from stl_planner.formula import And, Atom, Eventually, conjoin, expand_pnp
 from stl_planner.gridmap import GridMap, default_map_path
 from stl_planner.monitor import makespan, moves, satisfies
 from stl_planner.planner import plan
+from warehouse_experiments.bench.planner import make_instance
 
 WAREHOUSE = GridMap.load(default_map_path())
 TWO_ROWS = GridMap([".......", "......."], {"h": [[4, 0]], "n": [[3, 0]], "g": [[6, 0]]})

@@ -15,7 +15,6 @@ rclpy = pytest.importorskip("rclpy")
 srv_module = pytest.importorskip("help_msgs.srv")
 
 from help_msgs.msg import GridCell, Region  # noqa: E402
-
 from stl_planner.gridmap import GridMap, default_map_path  # noqa: E402
 from stl_planner.planner import plan  # noqa: E402
 

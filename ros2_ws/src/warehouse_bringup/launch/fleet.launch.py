@@ -2,8 +2,8 @@
 
     ros2 launch warehouse_bringup fleet.launch.py fleet:=/path/fleet_demo.yaml
 
-The fleet file format is the one of ``scripts/launch_fleet.sh`` (warehouse_bringup.fleet), which is the
-way to start a fleet with the PyPI wheels (no ``ros2 launch`` there).
+The fleet file format is the one of ``scripts/launch_fleet.sh`` (warehouse_bringup.fleet),
+which is the way to start a fleet with the PyPI wheels (no ``ros2 launch`` there).
 """
 
 from launch import LaunchDescription
@@ -14,8 +14,8 @@ from launch_ros.substitutions import FindPackageShare
 
 
 def _nodes(context, *args, **kwargs):
-    from warehouse_bringup import fleet as fleet_file
     from help_common import names
+    from warehouse_bringup import fleet as fleet_file
 
     fleet = fleet_file.load_fleet(LaunchConfiguration("fleet").perform(context))
     nodes = []
@@ -49,7 +49,8 @@ def _nodes(context, *args, **kwargs):
 
 
 def generate_launch_description() -> LaunchDescription:
-    default = PathJoinSubstitution([FindPackageShare("warehouse_bringup"), "config", "fleet_demo.yaml"])
+    default = PathJoinSubstitution(
+        [FindPackageShare("warehouse_bringup"), "config", "fleet_demo.yaml"])
     return LaunchDescription([
         DeclareLaunchArgument("fleet", default_value=default, description="fleet YAML file"),
         OpaqueFunction(function=_nodes),

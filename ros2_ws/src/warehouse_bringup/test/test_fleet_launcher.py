@@ -41,7 +41,7 @@ def test_fleet_errors_are_readable():
         fleet.fleet_from_dict({"robots": [{"id": "a"}, {"id": "a"}]})
     with pytest.raises(fleet.FleetError, match="unknown parameters \\['speed'\\]"):
         fleet.fleet_from_dict({"robots": [{"id": "a", "speed": 3}]})
-    with pytest.raises(fleet.FleetError, match="single namespace segment"):
+    with pytest.raises(fleet.FleetError, match="single ROS name segment"):
         fleet.fleet_from_dict({"robots": [{"id": "a/b"}]})
     with pytest.raises(fleet.FleetError, match="cannot read"):
         fleet.load_fleet("/nonexistent/fleet.yaml")
@@ -130,7 +130,7 @@ def test_launch_files(name):
 def test_robot_yaml_lists_every_parameter_with_its_default():
     from help_agent.parameters import PARAMETERS
 
-    data = yaml.safe_load((PACKAGE / "config" / "robot.yaml").read_text())
+    data = yaml.safe_load((ROOT / "ros2_ws" / "src" / "help_agent" / "config" / "robot.yaml").read_text())
     params = data["/**/help_agent"]["ros__parameters"]
     assert set(params) == set(PARAMETERS) - {"test_drop_confirmations", "test_offer_delay",
                                              "test_crash_after_offer"}

@@ -1,7 +1,7 @@
 """Fleet launcher: a planner, an optional simulator and N robots, each its own process.
 
-``scripts/launch_fleet.sh FLEET.yaml`` runs ``python -m warehouse_bringup.fleet FLEET.yaml``. The fleet
-file (see ``config/fleet_demo.yaml``)::
+``scripts/launch_fleet.sh FLEET.yaml`` runs ``python -m warehouse_bringup.fleet FLEET.yaml``.
+The fleet file (see ``config/fleet_demo.yaml``)::
 
     planner: {enabled: true, parameters: {}}          # python -m stl_planner.planner_node
     simulator:                                        # python -m warehouse_sim.sim_node
@@ -39,8 +39,8 @@ from typing import Any
 
 import yaml
 
-from help_common import names
 from help_agent.parameters import PARAMETERS
+from help_common import names
 
 PLANNER_MODULE = "stl_planner.planner_node"
 SIMULATOR_MODULE = "warehouse_sim.sim_node"

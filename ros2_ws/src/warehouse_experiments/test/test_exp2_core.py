@@ -26,7 +26,7 @@ def test_trials_are_reproducible_and_well_formed(grid):
     assert first.requester.start not in starts
     for helper in first.helpers:
         assert len(helper.tasks) == 2
-        assert helper.spec == f"{helper.tasks[0]} & {helper.tasks[1]}"
+        assert helper.spec == f"({helper.tasks[0]}) & ({helper.tasks[1]})"
         cells = [c for cells in helper.regions.values() for c in cells]
         assert all(grid.is_free(c) for c in cells) and first.help_site not in cells
 

@@ -17,11 +17,12 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from help_msgs.msg import Conflict, GridCell, RobotState, WorldState  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
+
+from help_msgs.msg import Conflict, GridCell, RobotState, WorldState  # noqa: E402
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -292,7 +292,8 @@ def test_shipped_scenario_blocks_the_mobile_robot(gridmap):
     from warehouse_sim.camera import render_robot_view
     from warehouse_sim.detector import OpenCVDetector
 
-    path = Path(__file__).resolve().parents[1] / "scenarios" / "aisle_2_blocked.yaml"
+    path = (Path(__file__).resolve().parents[2] / "warehouse_bringup" / "scenarios"
+            / "aisle_2_blocked.yaml")
     scenario = Scenario.load(path)
     assert scenario.resolve_map_path().name == "warehouse_15x10.yaml"
     sim = Simulation(load_gridmap(scenario.resolve_map_path()), scenario)

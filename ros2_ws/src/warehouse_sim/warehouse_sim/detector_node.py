@@ -14,28 +14,19 @@ import threading
 from collections import OrderedDict
 
 import numpy as np
-from help_msgs.msg import Conflict, GridCell, WorldState
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
 from sensor_msgs.msg import CameraInfo, Image
 
 from help_common import names
+from help_common.convert import cell_from_msg, cell_to_msg, cells_from_msgs
+from help_common.node_main import spin_node
+from help_common.qos import CAMERA_QOS, CONFLICT_QOS, WORLD_QOS
+from help_msgs.msg import Conflict, WorldState
 from warehouse_sim.camera import CameraGeometry
 from warehouse_sim.conflict_tracker import ConflictTracker
 from warehouse_sim.detector import ConflictReport, OpenCVDetector
-from help_common.node_main import spin_node
 from warehouse_sim.world import Cell, heading_from_plan
 
-WORLD_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CONFLICT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 _POSE_HISTORY = 64
 _POSE_WAIT = 0.5      # seconds a frame waits for the /world/state of its own step
 
@@ -49,7 +40,7 @@ class Pose:
 
 class DetectorNode(Node):
     def __init__(self) -> None:
-        super().__init__("conflict_detector")
+        super().__init__(names.DETECTOR_NODE_NAME)
         defaults = CameraGeometry()
         self.declare_parameter("robot_id", "")
         self.declare_parameter("backend", "opencv")
@@ -92,9 +83,9 @@ class DetectorNode(Node):
         self.conflict_pub = self.create_publisher(Conflict, names.CONFLICTS, CONFLICT_QOS)
         self.create_subscription(WorldState, names.WORLD_STATE, self._on_world, WORLD_QOS)
         self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_info,
-                                 qos_profile_sensor_data)
+                                 CAMERA_QOS)
         self.create_subscription(Image, names.CAMERA_IMAGE, self._on_image,
-                                 qos_profile_sensor_data)
+                                 CAMERA_QOS)
         # Frames are processed in one worker so a slow backend (VLM) drops frames, not messages.
         self._worker = threading.Thread(target=self._work, daemon=True)
         self._worker.start()
@@ -125,11 +116,11 @@ class DetectorNode(Node):
         for robot in msg.robots:
             if robot.robot_id != self.robot_id:
                 continue
-            cell = (robot.cell.x, robot.cell.y)
+            cell = cell_from_msg(robot.cell)
             if self._last_cell is not None and cell != self._last_cell:
                 self._last_move = (cell[0] - self._last_cell[0], cell[1] - self._last_cell[1])
             self._last_cell = cell
-            plan = [(c.x, c.y) for c in robot.plan]
+            plan = cells_from_msgs(robot.plan)
             step = int(robot.plan_step)
             heading = heading_from_plan(cell, plan, step, self._last_move)
             key = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -211,7 +202,7 @@ class DetectorNode(Node):
         out.robot_id = self.robot_id
         out.description = report.description
         out.object_type = report.object_type
-        out.cell = GridCell(x=int(report.cell[0]), y=int(report.cell[1]))
+        out.cell = cell_to_msg(report.cell)
         out.duration = int(report.duration)
         out.blocked_fraction = float(report.blocked_fraction)
         out.confidence = float(report.confidence)

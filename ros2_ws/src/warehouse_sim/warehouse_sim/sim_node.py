@@ -29,29 +29,23 @@ from __future__ import annotations
 import threading
 
 from builtin_interfaces.msg import Time
-from help_msgs.msg import GridCell, RobotState, WorldState
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import SetBool, Trigger
 
 from help_common import names
-from warehouse_sim.camera import CameraGeometry, render_robot_view
+from help_common.convert import cell_from_msg, cell_to_msg, cells_from_msgs
 from help_common.node_main import spin_node
+from help_common.qos import CAMERA_QOS, CLOCK_QOS, STATE_QOS, WORLD_QOS
+from help_msgs.msg import RobotState, WorldState
+from warehouse_sim.camera import CameraGeometry, render_robot_view
 from warehouse_sim.scenario import Scenario, ScenarioError, Simulation, load_gridmap
 from warehouse_sim.world import WorldError
 
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CAMERA_QOS = QoSProfile(depth=2, history=HistoryPolicy.KEEP_LAST,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 _STRING_ARRAY = ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY)
 
 
@@ -61,13 +55,9 @@ def sim_time(step: int, step_period: float) -> Time:
     return Time(sec=nanos // 1_000_000_000, nanosec=nanos % 1_000_000_000)
 
 
-def _cell(cell: tuple[int, int]) -> GridCell:
-    return GridCell(x=int(cell[0]), y=int(cell[1]))
-
-
 class SimNode(Node):
     def __init__(self) -> None:
-        super().__init__("warehouse_sim")
+        super().__init__(names.SIMULATOR_NODE_NAME)
         defaults = CameraGeometry()
         self.declare_parameter("map_file", "")
         self.declare_parameter("step_period", 0.2)
@@ -100,7 +90,7 @@ class SimNode(Node):
         self._rejected: set[tuple[str, int]] = set()
 
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS)
-        self.world_pub = self.create_publisher(WorldState, names.WORLD_STATE, LATCHED)
+        self.world_pub = self.create_publisher(WorldState, names.WORLD_STATE, WORLD_QOS)
 
         gridmap_path = self._p("map_file") or None
         try:
@@ -111,9 +101,9 @@ class SimNode(Node):
         except (ScenarioError, WorldError, OSError, ValueError) as exc:
             raise SystemExit(f"warehouse_sim: {exc}") from None
 
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        self.create_service(Trigger, "~/step", self._on_step)
-        self.create_service(SetBool, "~/pause", self._on_pause)
+        self.create_service(Trigger, names.SIM_RESET_SERVICE, self._on_reset)
+        self.create_service(Trigger, names.SIM_STEP_SERVICE, self._on_step)
+        self.create_service(SetBool, names.SIM_PAUSE_SERVICE, self._on_pause)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._sync_robot_io()
@@ -210,7 +200,7 @@ class SimNode(Node):
             self.get_logger().warning(f"ignoring robot id: {exc}")
             return
         self._robot_subs[robot_id] = self.create_subscription(
-            RobotState, topic, lambda msg, rid=robot_id: self._on_robot_state(rid, msg), LATCHED)
+            RobotState, topic, lambda msg, rid=robot_id: self._on_robot_state(rid, msg), STATE_QOS)
 
     def _discover(self) -> None:
         if not self._p("discover_robots"):
@@ -230,7 +220,7 @@ class SimNode(Node):
             changed = False
             if robot_id not in world.robots:
                 try:
-                    world.add_robot(robot_id, (msg.cell.x, msg.cell.y),
+                    world.add_robot(robot_id, cell_from_msg(msg.cell),
                                     msg.robot_type or "mobile_picker", msg.capabilities or None)
                 except WorldError as exc:
                     self.get_logger().warning(f"cannot add robot: {exc}",
@@ -241,7 +231,7 @@ class SimNode(Node):
                 self.get_logger().info(f"added robot {robot_id} at ({msg.cell.x}, {msg.cell.y})")
             self._last_state[robot_id] = msg
             try:
-                adopted = world.set_plan(robot_id, [(c.x, c.y) for c in msg.plan],
+                adopted = world.set_plan(robot_id, cells_from_msgs(msg.plan),
                                          int(msg.plan_revision), msg.pick_steps,
                                          msg.place_steps)
             except WorldError as exc:
@@ -290,7 +280,7 @@ class SimNode(Node):
             self._rejected.clear()
             for robot_id, msg in self._spawn.items():
                 try:
-                    self.sim.world.add_robot(robot_id, (msg.cell.x, msg.cell.y),
+                    self.sim.world.add_robot(robot_id, cell_from_msg(msg.cell),
                                              msg.robot_type or "mobile_picker",
                                              msg.capabilities or None)
                 except WorldError as exc:
@@ -326,7 +316,7 @@ class SimNode(Node):
             msg.map_name = world.map_name
             for pallet in sorted(world.pallets.values(), key=lambda p: p.pallet_id):
                 msg.pallet_ids.append(pallet.pallet_id)
-                msg.pallets.append(_cell(pallet.cell))
+                msg.pallets.append(cell_to_msg(pallet.cell))
             for robot_id in sorted(world.robots):
                 msg.robots.append(self._robot_msg(robot_id, msg.header.stamp))
         self.world_pub.publish(msg)
@@ -339,10 +329,10 @@ class SimNode(Node):
         out.robot_id = robot_id
         out.robot_type = robot.robot_type
         out.capabilities = robot.capabilities
-        out.cell = _cell(robot.cell)
+        out.cell = cell_to_msg(robot.cell)
         out.carrying = robot.carrying is not None
         out.status = robot.status
-        out.plan = [_cell(c) for c in robot.plan]
+        out.plan = [cell_to_msg(c) for c in robot.plan]
         out.plan_step = robot.plan_step
         out.pick_steps = sorted(robot.pick_steps)
         out.place_steps = sorted(robot.place_steps)

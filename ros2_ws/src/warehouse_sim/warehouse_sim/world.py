@@ -27,15 +27,19 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from help_common.capabilities import GENERIC_CAPABILITIES, default_capabilities
+from help_common.capabilities import can_lift as can_lift_from_text
+from help_common.constants import RobotStatus
+
 Cell = tuple[int, int]
 
 #: Heading used for a robot that has neither a planned nor a past move (east, +x).
 DEFAULT_HEADING: Cell = (1, 0)
 
-STATUS_IDLE = "idle"
-STATUS_EXECUTING = "executing"
-STATUS_BLOCKED = "blocked"
-STATUS_WAITING = "waiting"
+STATUS_IDLE = RobotStatus.IDLE.value
+STATUS_EXECUTING = RobotStatus.EXECUTING.value
+STATUS_BLOCKED = RobotStatus.BLOCKED.value
+STATUS_WAITING = RobotStatus.WAITING.value
 
 
 class GridMapLike(Protocol):
@@ -66,12 +70,6 @@ def as_cell(value: object, what: str = "cell") -> Cell:
     raise WorldError(f"{what} must be [x, y] with two integers, got {value!r}")
 
 
-def parse_can_lift(capabilities: str) -> bool:
-    """Read 'can lift' out of an NL capability string such as 'can navigate; can lift pallets'."""
-    text = capabilities.lower()
-    return "lift" in text and "cannot lift" not in text and "can't lift" not in text
-
-
 @dataclass
 class Pallet:
     """A movable object in one cell; ``carrier`` is the robot holding it, if any."""
@@ -88,7 +86,7 @@ class Robot:
     robot_id: str
     cell: Cell
     robot_type: str = "mobile_picker"
-    capabilities: str = "can navigate; cannot lift pallets"
+    capabilities: str = GENERIC_CAPABILITIES
     can_lift: bool = False
     plan: list[Cell] = field(default_factory=list)
     plan_step: int = 0
@@ -217,7 +215,7 @@ class World:
                 f"robot {robot_id!r} cannot start at {cell}: {other.robot_id} is there")
         if capabilities is None:
             capabilities = default_capabilities(robot_type)
-        lift = parse_can_lift(capabilities) if can_lift is None else bool(can_lift)
+        lift = can_lift_from_text(capabilities) if can_lift is None else bool(can_lift)
         if self.pallet_at(cell) is not None and not lift:
             raise WorldError(f"robot {robot_id!r} cannot start at {cell}: a pallet is there")
         robot = Robot(robot_id, cell, robot_type, capabilities, lift, plan=[cell])
@@ -512,8 +510,3 @@ def _region_cells(cells: object) -> list[Cell]:
     return [as_cell(c, "region cell") for c in cells]  # type: ignore[union-attr]
 
 
-def default_capabilities(robot_type: str) -> str:
-    """NL capabilities of a robot type (forklifts lift pallets, mobile pickers do not)."""
-    if robot_type == "forklift":
-        return "can navigate; can lift pallets"
-    return "can navigate; cannot lift pallets"

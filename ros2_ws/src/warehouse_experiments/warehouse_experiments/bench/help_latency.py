@@ -25,6 +25,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from help_common.capabilities import default_capabilities
 from warehouse_bringup import fleet as fleet_file
 
 X_C = (7, 4)
@@ -35,11 +36,11 @@ HELPER_TASKS = ["F(dock_west)", "", "F(dock_north)", "", "F(staging_west)", "", 
 
 def fleet_spec(helpers: int, horizon: int, llm_threads: int) -> dict:
     robots = [{"id": REQUESTER, "robot_type": "mobile_picker", "start_cell": [7, 3],
-               "capabilities": "can navigate; cannot lift pallets"}]
+               "capabilities": default_capabilities("mobile_picker")}]
     for i in range(helpers):
         cell = HELPER_CELLS[i % len(HELPER_CELLS)]
         entry = {"id": f"forklift_{i + 1}", "robot_type": "forklift", "start_cell": list(cell),
-                 "capabilities": "can navigate; can lift pallets"}
+                 "capabilities": default_capabilities("forklift")}
         if HELPER_TASKS[i % len(HELPER_TASKS)]:
             entry["tasks"] = [HELPER_TASKS[i % len(HELPER_TASKS)]]
         robots.append(entry)

@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from help_agent.protocol import Offer, select_offer
+from help_common.capabilities import default_capabilities
+from stl_planner.formula import conjoin_texts
 from stl_planner.gridmap import GridMap
 
 Cell = tuple[int, int]
@@ -48,7 +50,7 @@ class RobotSetup:
     @property
     def spec(self) -> str:
         """The robot's own tasks as one STL formula (conjunction)."""
-        return " & ".join(self.tasks) if self.tasks else "true"
+        return conjoin_texts(self.tasks) or "true"
 
 
 @dataclass
@@ -126,7 +128,7 @@ def generate_trial(
             RobotSetup(
                 robot_id=robot_id,
                 robot_type="forklift",
-                capabilities="can navigate; can lift pallets",
+                capabilities=default_capabilities("forklift"),
                 start=start,
                 tasks=tasks,
                 regions=regions,

@@ -36,10 +36,11 @@ from typing import Any
 
 import yaml
 
-from warehouse_bringup import fleet as fleet_launch
 from help_common import names
-from help_agent.protocol import Offer
+from help_common.capabilities import default_capabilities
+from help_common.convert import offer_from_record, offer_record
 from stl_planner.gridmap import GridMap, default_map_path
+from warehouse_bringup import fleet as fleet_launch
 from warehouse_experiments.exp2 import core as exp2
 
 REQUESTER = "picker_1"
@@ -62,8 +63,7 @@ def fleet_spec(n_forklifts: int, *, llm_backend: str, bidding_window: float,
         robots.append({
             "id": robot_id,
             "robot_type": "mobile_picker" if picker else "forklift",
-            "capabilities": ("can navigate; cannot lift pallets" if picker
-                             else "can navigate; can lift pallets"),
+            "capabilities": default_capabilities("mobile_picker" if picker else "forklift"),
             "start_cell": [0, 0],
             "map_file": map_file,
         })
@@ -126,30 +126,6 @@ def scenario_text(spec: exp2.TrialSpec, map_path: Path) -> str:
     }, sort_keys=False)
 
 
-def offer_record(msg, arrival: int) -> dict[str, Any]:
-    """A HelpOffer as a JSON-able record."""
-    return {
-        "helper": msg.helper_id, "can_help": msg.can_help, "arrival": arrival,
-        "helper_cell": [msg.helper_cell.x, msg.helper_cell.y],
-        "distance_to_conflict": msg.distance_to_conflict,
-        "tau_help": msg.tau_help, "tau_new": msg.tau_new,
-        "orig_makespan": msg.orig_makespan, "new_makespan": msg.new_makespan,
-        "solve_seconds": round(msg.solve_seconds, 4), "plan_status": msg.plan_status,
-        "help_stl": msg.help_stl, "stl_source": msg.stl_source,
-        "help_regions": {r.name: [[c.x, c.y] for c in r.cells] for r in msg.help_regions},
-        "decline_reason": msg.decline_reason, "offer_text": msg.offer_text,
-        "plan": [[c.x, c.y] for c in msg.plan],
-    }
-
-
-def offers_for_selection(records: Sequence[dict]) -> list[Offer]:
-    """Recorded offers as the protocol's selection rules see them."""
-    return [Offer(helper_id=r["helper"], can_help=r["can_help"], tau_help=r["tau_help"],
-                  tau_new=r["tau_new"], helper_cell=tuple(r["helper_cell"]),
-                  distance_to_conflict=r["distance_to_conflict"], arrival=r["arrival"])
-            for r in records]
-
-
 class Experiment:
     """Drives one running fleet through many trials (see the module docstring)."""
 
@@ -195,12 +171,12 @@ class Experiment:
              "-p", "backend:=opencv"], "robot_node")
 
     def _connect(self) -> None:
-        from help_msgs.msg import WorldState
         from rcl_interfaces.srv import SetParameters
         from std_srvs.srv import Trigger
 
-        from warehouse_experiments.harness.fleet_client import FleetClient
         from help_common.qos import STATE_QOS
+        from help_msgs.msg import WorldState
+        from warehouse_experiments.harness.fleet_client import FleetClient
 
         self.client = FleetClient(self.robot_ids, domain_id=self.domain_id,
                                   node_name="exp2_runner")
@@ -388,7 +364,7 @@ class Experiment:
                 cleared = True
                 break
         picker = self._world_robot(REQUESTER)
-        outcomes = exp2.evaluate_strategies(offers_for_selection(offers), spec.help_site,
+        outcomes = exp2.evaluate_strategies([offer_from_record(r) for r in offers], spec.help_site,
                                             self.grid, strategies)
         return {
             "trial": name,
@@ -422,11 +398,13 @@ def write_summary(out_dir: Path, results: list[dict], grid: GridMap) -> exp2.Sum
             offer = next(o for o in example["offers"] if o["helper"] == example["awarded"])
             helper = next(h for h in example["spec"]["helpers"]
                           if h["robot_id"] == example["awarded"])
+            from stl_planner.formula import conjoin_texts
             from stl_planner.planner import plan
 
             trial_grid = grid.with_regions({k: [list(c) for c in v]
                                             for k, v in helper["regions"].items()})
-            original = plan(trial_grid, tuple(offer["helper_cell"]), " & ".join(helper["tasks"]),
+            original = plan(trial_grid, tuple(offer["helper_cell"]),
+                            conjoin_texts(helper["tasks"]) or "true",
                             horizon=example["spec"]["horizon"])
             exp2.plot_paths(
                 grid, [tuple(c) for c in original.path], [tuple(c) for c in offer["plan"]],

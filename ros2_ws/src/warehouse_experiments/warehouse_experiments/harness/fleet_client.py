@@ -15,15 +15,6 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import rclpy
-from help_msgs.msg import (
-    Conflict,
-    GridCell,
-    HelpAck,
-    HelpConfirmation,
-    HelpOffer,
-    HelpRequest,
-    RobotState,
-)
 from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -34,6 +25,15 @@ from std_srvs.srv import Trigger
 
 from help_common import names
 from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS
+from help_msgs.msg import (
+    Conflict,
+    GridCell,
+    HelpAck,
+    HelpConfirmation,
+    HelpOffer,
+    HelpRequest,
+    RobotState,
+)
 
 #: Parameters whose ROS type must be given explicitly (an empty list has no inferable type).
 _STRING_ARRAYS = frozenset({"tasks"})
