@@ -1,0 +1,102 @@
+"""The solver pool survives what kills a planner: a worker killed mid-solve, a solve that
+overruns its deadline, an oversized request. After each, the next request is answered."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+from stl_planner import solver_pool
+from stl_planner.gridmap import GridMap
+from stl_planner.solver_pool import RequestLimits, SolverPool, request_from_values
+
+
+def _corridor_yaml(width: int = 7) -> str:
+    grid = GridMap(["." * width], {f"c{x}": [[x, 0]] for x in range(width)}, name="corridor")
+    return grid.to_yaml_text()
+
+
+def _big_yaml(side: int) -> str:
+    grid = GridMap(["." * side] * side, {"far": [[side - 1, side - 1]], "mid": [[side // 2, 0]],
+                                         "low": [[0, side - 1]]}, name="big")
+    return grid.to_yaml_text()
+
+
+def _small_request() -> dict:
+    return request_from_values(map_yaml=_corridor_yaml(), start=(0, 0), spec="F(c6)",
+                               horizon=10, time_limit=30.0)
+
+
+def _slow_request(time_limit: float) -> dict:
+    # three far-apart goals on 40x40 cells x horizon 200 with the general encoding: building
+    # the MILP alone (~320k binaries) takes seconds, and HiGHS needs its whole time limit
+    return request_from_values(map_yaml=_big_yaml(40), start=(0, 0),
+                               spec="F(far) & F(mid) & F(low)", horizon=200,
+                               encoding="general", time_limit=time_limit)
+
+
+def _wait(predicate, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture
+def pool():
+    p = SolverPool(size=1)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def test_worker_killed_mid_solve_gives_an_error_and_the_next_request_works(pool):
+    answers: list[dict] = []
+    solving = threading.Thread(target=lambda: answers.append(pool.solve(_slow_request(60.0))))
+    solving.start()
+    _wait(lambda: pool._busy, 10, "the solve to take its worker")   # noqa: SLF001
+    (pid,) = pool.worker_pids()
+    os.kill(pid, signal.SIGKILL)
+    solving.join(timeout=30)
+    assert not solving.is_alive()
+    assert answers[0]["status"] == "error" and "replaced" in answers[0]["message"]
+    assert pool.replaced == 1 and pool.worker_pids() != [pid]
+    result = pool.solve(_small_request())
+    assert result["status"] == "optimal" and tuple(result["path"][-1]) == (6, 0)
+
+
+def test_overrunning_solve_is_stopped_and_the_next_request_works(pool, monkeypatch):
+    # no grace: the pool's deadline (0.2 s) falls inside the model building, so only the
+    # pool can stop this solve (the planner's own time limit is never checked in time)
+    monkeypatch.setattr(solver_pool, "GRACE_SECONDS", 0.0)
+    before = pool.worker_pids()
+    started = time.monotonic()
+    result = pool.solve(_slow_request(0.2))
+    took = time.monotonic() - started
+    assert result["status"] == "timeout" and "worker was stopped" in result["message"]
+    assert took < 10.0                         # the deadline plus the kill, not the solve
+    assert pool.replaced == 1 and pool.worker_pids() != before
+    result = pool.solve(_small_request())
+    assert result["status"] == "optimal"
+
+
+def test_oversized_requests_are_refused_without_a_solve(pool):
+    limits = RequestLimits()
+    huge = request_from_values(map_yaml=_big_yaml(100), spec="F(far)", horizon=100)
+    answer = pool.solve(huge)
+    assert answer["status"] == "error" and "exceeds the limit" in answer["message"]
+    long_spec = request_from_values(map_yaml=_corridor_yaml(), spec="F(c1)" + " & F(c2)" * 400)
+    assert "characters" in pool.solve(long_spec)["message"]
+    too_long = request_from_values(map_yaml=_corridor_yaml(), spec="F(c1)",
+                                   time_limit=limits.max_time_limit + 1.0)
+    assert "time_limit" in pool.solve(too_long)["message"]
+    assert pool.replaced == 0
+    assert pool.solve(_small_request())["status"] == "optimal"
