@@ -130,7 +130,8 @@ def test_launch_files(name):
 def test_robot_yaml_lists_every_parameter_with_its_default():
     from help_agent.parameters import PARAMETERS
 
-    data = yaml.safe_load((ROOT / "ros2_ws" / "src" / "help_agent" / "config" / "robot.yaml").read_text())
+    robot_yaml = ROOT / "ros2_ws" / "src" / "help_agent" / "config" / "robot.yaml"
+    data = yaml.safe_load(robot_yaml.read_text())
     params = data["/**/help_agent"]["ros__parameters"]
     assert set(params) == set(PARAMETERS) - {"test_drop_confirmations", "test_offer_delay",
                                              "test_crash_after_offer"}

@@ -41,6 +41,7 @@ import yaml
 
 from help_agent.parameters import PARAMETERS
 from help_common import names
+from warehouse_bringup.supervisor import RestartPolicy, Supervisor
 
 PLANNER_MODULE = "stl_planner.planner_node"
 SIMULATOR_MODULE = "warehouse_sim.sim_node"
@@ -236,8 +237,9 @@ def stop_processes(running: Sequence[tuple[ProcessSpec, subprocess.Popen]], *,
 
 
 def run(specs: Sequence[ProcessSpec], *, log_dir: Path | None = None, grace: float = 5.0,
-        settle: float = 0.0) -> int:
-    """Start every process, wait for Ctrl-C/SIGTERM, stop them in reverse order."""
+        settle: float = 0.0, respawn: bool = True) -> int:
+    """Start every process under supervision (crashed ones are restarted with back-off when
+    ``respawn``), wait for Ctrl-C/SIGTERM, then stop them robots first."""
     stop = {"flag": False}
 
     def on_signal(signum, frame) -> None:  # noqa: ARG001
@@ -245,38 +247,22 @@ def run(specs: Sequence[ProcessSpec], *, log_dir: Path | None = None, grace: flo
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    running: list[tuple[ProcessSpec, subprocess.Popen]] = []
-    files = []
+    supervisor = Supervisor(specs, policy=RestartPolicy(enabled=respawn), log_dir=log_dir)
     try:
-        for spec in specs:
+        for item in supervisor.items:
             if stop["flag"]:
                 break
-            out = None
-            if log_dir is not None:
-                log_dir.mkdir(parents=True, exist_ok=True)
-                out = open(log_dir / f"{spec.name.replace('/', '.')}.log", "w")
-                files.append(out)
-            # own session: a terminal Ctrl-C reaches only this supervisor, which stops the
-            # fleet in order instead of every process at once
-            proc = subprocess.Popen(spec.argv, stdout=out,
-                                    stderr=subprocess.STDOUT if out else None,
-                                    start_new_session=True)
-            running.append((spec, proc))
-            print(f"[fleet] started {spec.name} (pid {proc.pid})", flush=True)
-            if spec.role in ("planner", "simulator") and settle:
+            supervisor.start(item)
+            if item.spec.role in ("planner", "simulator") and settle:
                 time.sleep(settle)
         while not stop["flag"]:
             time.sleep(0.2)
-            for spec, proc in running:
-                code = proc.poll()
-                if code is not None and not getattr(proc, "_reported", False):
-                    proc._reported = True  # type: ignore[attr-defined]
-                    print(f"[fleet] {spec.name} exited with code {code}", flush=True)
+            supervisor.poll()
     finally:
-        stop_processes(running, grace=grace)
-        for f in files:
-            f.close()
-        print("[fleet] stopped", flush=True)
+        stop_processes(supervisor.running(), grace=grace)
+        supervisor.close_logs()
+        counts = {k: v for k, v in supervisor.restart_counts().items() if v}
+        print(f"[fleet] stopped (restarts: {counts or 'none'})", flush=True)
     return 0
 
 
@@ -291,6 +277,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="seconds each process gets to stop after SIGINT")
     ap.add_argument("--settle", type=float, default=1.0,
                     help="seconds to wait after starting the planner and the simulator")
+    ap.add_argument("--no-respawn", action="store_true",
+                    help="do not restart processes that exit (default: restart with back-off)")
     args = ap.parse_args(argv)
     try:
         fleet = load_fleet(args.fleet)
@@ -303,7 +291,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(" ".join(shlex.quote(a) for a in spec.argv))
         return 0
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return run(specs, log_dir=args.log_dir, grace=args.grace, settle=args.settle)
+    return run(specs, log_dir=args.log_dir, grace=args.grace, settle=args.settle,
+               respawn=not args.no_respawn)
 
 
 if __name__ == "__main__":
