@@ -1,0 +1,176 @@
+"""The test support itself: leases are exclusive and survive a SIGKILL of their holder, waits
+fail with what they saw, dead processes fail waits at once, health checks catch bad exits and
+tracebacks, strict mode turns a skip into a failure."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+from std_msgs.msg import String
+
+from warehouse_testing import (
+    CallbackError,
+    NotReady,
+    ProcessGroup,
+    TestNode,
+    assert_never,
+    domains,
+    matched,
+    nodes,
+    predicate,
+    strict,
+    subscribers,
+    wait_for,
+)
+
+
+def test_leases_are_exclusive_and_in_the_safe_range(tmp_path):
+    leases = [domains.allocate(tmp_path) for _ in range(5)]
+    ids = [lease.domain_id for lease in leases]
+    assert len(set(ids)) == 5 and all(1 <= i <= 101 for i in ids)
+    leases[0].release()
+    leases[0].release()                      # idempotent
+    again = domains.allocate(tmp_path)
+    assert again.domain_id not in ids[1:]
+    for lease in [again, *leases[1:]]:
+        lease.release()
+
+
+def test_all_ids_taken_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(domains, "LAST_ID", 2)
+    held = [domains.allocate(tmp_path), domains.allocate(tmp_path)]
+    with pytest.raises(RuntimeError, match="all ROS domain ids 1..2 are leased"):
+        domains.allocate(tmp_path)
+    for lease in held:
+        lease.release()
+
+
+def test_a_killed_holder_gives_its_id_back(tmp_path):
+    """Another process holds every id; once SIGKILLed, its ids are free again."""
+    code = textwrap.dedent(f"""
+        import sys, time
+        from warehouse_testing import domains
+        domains.LAST_ID = 3
+        held = [domains.allocate(__import__('pathlib').Path({str(tmp_path)!r}))
+                for _ in range(3)]
+        print('held', flush=True)
+        time.sleep(600)
+    """)
+    holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        for _ in range(3):
+            with pytest.raises(OSError):     # each lock file is held by the other process
+                import fcntl
+                import os
+                fd = os.open(tmp_path / f"{_ + 1}.lock", os.O_RDWR)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                finally:
+                    os.close(fd)
+    finally:
+        holder.kill()
+        holder.wait()
+    lease = domains.allocate(tmp_path)
+    assert 1 <= lease.domain_id <= 101
+    lease.release()
+
+
+def test_ros_env_does_not_touch_os_environ(monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", "0")
+    env = domains.ros_env(42)
+    assert env["ROS_DOMAIN_ID"] == "42" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    import os
+    assert os.environ["ROS_DOMAIN_ID"] == "0"
+
+
+def test_wait_for_lists_what_it_saw():
+    values = {"n": 0}
+    with pytest.raises(NotReady) as err:
+        wait_for(None, predicate("n reaches 3", lambda: values["n"] >= 3,
+                                 seen=lambda: f"n = {values['n']}"), timeout=0.2)
+    assert "n reaches 3: n = 0" in str(err.value)
+    values["n"] = 3
+    assert wait_for(None, predicate("n reaches 3", lambda: values["n"] >= 3)) < 0.5
+
+
+def test_a_dead_process_fails_the_wait_at_once(tmp_path):
+    group = ProcessGroup(tmp_path)
+    proc = group.start("crasher", [sys.executable, "-c", "raise SystemExit('boom')"])
+    start = time.monotonic()
+    with pytest.raises(NotReady, match="crasher exited with 1"):
+        wait_for(None, predicate("never", lambda: False), timeout=30, processes=[proc])
+    assert time.monotonic() - start < 15
+    group.stop()
+    assert any("exited with 1" in p for p in group.problems())
+
+
+def test_health_check_catches_tracebacks_and_accepts_declared_kills(tmp_path):
+    group = ProcessGroup(tmp_path)
+    noisy = group.start("noisy", [sys.executable, "-c",
+                                  "import traceback\ntry:\n 1/0\nexcept Exception:\n"
+                                  " traceback.print_exc()"])
+    sleeper = group.start("sleeper", [sys.executable, "-c", "import time; time.sleep(600)"])
+    noisy.popen.wait(timeout=30)
+    sleeper.expect_exit(-signal.SIGKILL)
+    sleeper.signal(signal.SIGKILL)
+    sleeper.popen.wait(timeout=30)
+    group.stop()
+    problems = group.problems()
+    assert len(problems) == 1 and "noisy logged a traceback" in problems[0]
+    assert "ZeroDivisionError" in problems[0]             # the log tail comes with it
+    with pytest.raises(AssertionError, match="unhealthy processes"):
+        group.assert_healthy()
+
+
+def test_sigint_stops_a_python_child_cleanly(tmp_path):
+    with ProcessGroup(tmp_path) as group:
+        proc = group.start("idle", [sys.executable, "-c",
+                                    "import time\nprint('up', flush=True)\ntry:\n"
+                                    " time.sleep(600)\nexcept KeyboardInterrupt:\n pass"])
+        wait_for(None, predicate("the child is up", lambda: "up" in proc.log_text()),
+                 processes=[proc])
+    assert proc.returncode == 0
+
+
+def test_strict_mode_turns_a_skip_into_a_failure(monkeypatch):
+    monkeypatch.delenv(strict.STRICT_ENV, raising=False)
+    with pytest.raises(pytest.skip.Exception, match="no_such_module_xyz"):
+        strict.optional_dependency("no_such_module_xyz")
+    monkeypatch.setenv(strict.STRICT_ENV, "1")
+    with pytest.raises(pytest.fail.Exception, match="WAREHOUSE_HELP_STRICT=1"):
+        strict.optional_dependency("no_such_module_xyz")
+    with pytest.raises(pytest.fail.Exception, match="the model not found"):
+        strict.optional_file("/nonexistent/model.gguf", "the model")
+    assert strict.optional_dependency("json").dumps([]) == "[]"
+
+
+@pytest.mark.multiprocess
+def test_graph_conditions_and_callback_errors(ros_domain):
+    with TestNode(ros_domain, "talker_side") as talker, TestNode(ros_domain, "listener") as lis:
+        got: list[str] = []
+
+        def on_msg(msg: String) -> None:
+            if msg.data == "bad":
+                raise ValueError("callback bug")
+            got.append(msg.data)
+
+        lis.node.create_subscription(String, "/wt/chatter", on_msg, 10)
+        pub = talker.node.create_publisher(String, "/wt/chatter", 10)
+        wait_for(talker, nodes("/listener", "/talker_side"), subscribers("/wt/chatter"),
+                 matched(pub), timeout=30)
+        pub.publish(String(data="hello"))
+        took = wait_for(lis, predicate("hello arrived", lambda: got == ["hello"]), timeout=30)
+        assert_never(lis, predicate("a second message", lambda: len(got) > 1),
+                     duration=max(took, 0.2))
+        with pytest.raises(NotReady, match="nodes \\['/nobody'\\].*nodes seen: .*/listener"):
+            wait_for(talker, nodes("/nobody"), timeout=0.3)
+        pub.publish(String(data="bad"))
+        with pytest.raises(CallbackError, match="callback bug"):
+            wait_for(lis, predicate("never", lambda: False), timeout=30)
+        lis.errors.clear()
