@@ -21,13 +21,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from .encodings import Problem
-from .encodings.compact import solve_compact
-from .encodings.general import solve_general
-from .exhaustive import optimum
-from .formula import Formula, PickPlace, conjoin, expand_pnp
-from .gridmap import Cell, GridMap, default_map_path
-from .monitor import makespan, moves, satisfies
+from stl_planner.encodings import Problem
+from stl_planner.encodings.compact import solve_compact
+from stl_planner.encodings.general import solve_general
+from stl_planner.exhaustive import optimum
+from stl_planner.formula import Formula, PickPlace, conjoin, expand_pnp
+from stl_planner.gridmap import Cell, GridMap, default_map_path
+from stl_planner.monitor import makespan, moves, satisfies
 
 SHELVES = ("shelf_a", "shelf_b", "shelf_c", "shelf_d", "shelf_e", "shelf_f")
 DROPS = ("dock_west", "dock_south", "dock_east", "dock_north", "staging_west", "staging_east")
