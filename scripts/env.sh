@@ -1,6 +1,10 @@
-# Source this file (bash): puts the project's venv, ROS 2 and the built workspace on the environment.
+# Source this file (bash) in every shell that runs project commands or `ros2`: it puts the
+# project's venv, ROS 2 and the built workspace on the environment.
 #   source scripts/env.sh
-# Works with the PyPI wheels in .venv (default) or a system ROS 2 Jazzy in /opt/ros/jazzy.
+# Works with the PyPI wheels in .venv (default) or a system ROS 2 Jazzy in /opt/ros/jazzy (which
+# it sources first, unless WAREHOUSE_HELP_USE_WHEELS is set). Sets WAREHOUSE_HELP_ROOT and, unless
+# already set, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; leaves ROS_DOMAIN_ID alone (default 0).
+# Not `set -u` safe (ROS's setup files read unset variables): `set +u` around it.
 _wh_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 if [ -f /opt/ros/jazzy/setup.bash ] && [ -z "${WAREHOUSE_HELP_USE_WHEELS:-}" ]; then
   # shellcheck disable=SC1091
@@ -17,6 +21,9 @@ if [ -f "$_wh_root/.venv/bin/activate" ]; then
     *":$VIRTUAL_ENV:"*) ;;
     *) export CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}" ;;
   esac
+fi
+if [ ! -f "$_wh_root/.venv/bin/activate" ] || [ ! -f "$_wh_root/ros2_ws/install/local_setup.bash" ]; then
+  echo "env.sh: run scripts/setup.sh first (no .venv or no ros2_ws/install)" >&2
 fi
 if [ -f "$_wh_root/ros2_ws/install/local_setup.bash" ]; then
   # shellcheck disable=SC1091
