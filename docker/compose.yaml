@@ -1,19 +1,29 @@
 # A small fleet on the aisle_2_blocked scenario: planner, simulator, a mobile picker with its
 # conflict detector, and two forklifts, each in its own container (its own process), talking
 # over DDS on a shared network.
-#   docker compose -f docker/compose.yaml up --build
+#   docker compose -f docker/compose.yaml up --build        # Ctrl-C stops every container
 #   docker compose -f docker/compose.yaml exec planner ros2 topic echo /help/requests
+#   docker compose -f docker/compose.yaml down              # remove the containers and network
+# Every service builds (or reuses from the build cache) the local image; none is pulled.
+# init + stop_signal: SIGINT reaches each node (through `ros2 run` too: the init process signals
+# the whole process group), which then shuts down cleanly within stop_grace_period.
 x-node: &node
   image: warehouse-help
+  build: {context: .., dockerfile: docker/Dockerfile}
+  pull_policy: build
+  init: true
+  stop_signal: SIGINT
+  stop_grace_period: 10s
   environment:
     ROS_DOMAIN_ID: "42"
     ROS_AUTOMATIC_DISCOVERY_RANGE: SUBNET
+    TINI_KILL_PROCESS_GROUP: "1"
+    PYTHONUNBUFFERED: "1"
   networks: [fleet]
 
 services:
   planner:
     <<: *node
-    build: {context: .., dockerfile: docker/Dockerfile}
     command: ros2 run stl_planner planner_node --ros-args -r __ns:=/planner
   sim:
     <<: *node

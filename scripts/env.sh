@@ -1,3 +1,4 @@
+# shellcheck shell=bash
 # Source this file (bash) in every shell that runs project commands or `ros2`: it puts the
 # project's venv, ROS 2 and the built workspace on the environment.
 #   source scripts/env.sh
