@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+import traceback
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -39,6 +40,14 @@ from help_msgs.msg import (
 _STRING_ARRAYS = frozenset({"tasks"})
 
 
+class FleetClientError(RuntimeError):
+    """A callback or the spin thread of the client raised; the first traceback is attached.
+
+    Why: the spin thread runs the callbacks, and an exception there used to end the thread
+    silently, so a bug in a callback looked like a robot that never answered (a timeout).
+    """
+
+
 class FleetClient:
     """Observer and remote control of the robots ``robots`` (ids = namespaces)."""
 
@@ -55,6 +64,10 @@ class FleetClient:
         self.confirmations: list[tuple[float, HelpConfirmation]] = []
         self.states: dict[str, RobotState] = {}
         self.events: list[dict] = []
+        #: Tracebacks of exceptions raised in callbacks or the spin thread; re-raised by every
+        #: waiting call (wait_for, call, ...) as FleetClientError.
+        self.errors: list[str] = []
+        self._closing = False
         n = self.node
         n.create_subscription(HelpRequest, names.HELP_REQUESTS, self._add(self.requests),
                               PROTOCOL_QOS)
@@ -70,9 +83,10 @@ class FleetClient:
                                   names.robot_topic(robot, names.CONFIRMATIONS),
                                   self._add(self.confirmations), PROTOCOL_QOS)
             n.create_subscription(RobotState, names.robot_topic(robot, names.STATE),
-                                  lambda m, r=robot: self._state(r, m), STATE_QOS)
+                                  self._guarded(lambda m, r=robot: self._state(r, m)),
+                                  STATE_QOS)
             n.create_subscription(String, names.robot_topic(robot, names.EVENTS),
-                                  self._event, EVENTS_QOS)
+                                  self._guarded(self._event), EVENTS_QOS)
             self._conflict_pubs[robot] = n.create_publisher(
                 Conflict, names.robot_topic(robot, names.CONFLICTS), CONFLICT_QOS)
             self._param_clients[robot] = n.create_client(
@@ -88,17 +102,43 @@ class FleetClient:
     # ------------------------------------------------------------------ plumbing
 
     def _spin(self) -> None:
-        while self.context.ok():
+        while self.context.ok() and not self._closing:
             try:
                 self._executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - the context went down during close()
-                return
+            except Exception:  # noqa: BLE001 - recorded, re-raised by the waiting calls
+                if self._closing or not self.context.ok():
+                    return           # the context went down during close()
+                with self.lock:
+                    self.errors.append(traceback.format_exc())
+        if not self._closing and not self.context.ok():
+            with self.lock:
+                self.errors.append("the client's context was shut down while spinning")
+
+    def check(self) -> None:
+        """Raise FleetClientError if a callback or the spin thread failed."""
+        with self.lock:
+            errors = list(self.errors)
+        if errors:
+            raise FleetClientError(f"{len(errors)} error(s) in the fleet client's callbacks; "
+                                   f"first:\n{errors[0]}")
+        if not self._closing and not self._thread.is_alive():
+            raise FleetClientError("the fleet client's spin thread has stopped")
+
+    def _guarded(self, callback: Callable[[Any], None]) -> Callable[[Any], None]:
+        """Record a callback's exception (the executor would otherwise end the spin loop)."""
+        def wrapper(msg: Any) -> None:
+            try:
+                callback(msg)
+            except Exception:  # noqa: BLE001 - recorded, re-raised by the waiting calls
+                with self.lock:
+                    self.errors.append(traceback.format_exc())
+        return wrapper
 
     def _add(self, target: list) -> Callable[[Any], None]:
         def callback(msg: Any) -> None:
             with self.lock:
                 target.append((time.monotonic(), msg))
-        return callback
+        return self._guarded(callback)
 
     def _state(self, robot: str, msg: RobotState) -> None:
         with self.lock:
@@ -108,6 +148,8 @@ class FleetClient:
         try:
             record = json.loads(msg.data)
         except ValueError:
+            with self.lock:
+                self.errors.append(f"an event that is not JSON: {msg.data[:200]!r}")
             return
         record["_received"] = time.monotonic()
         with self.lock:
@@ -115,6 +157,8 @@ class FleetClient:
 
     def close(self) -> None:
         """Stop spinning and release the node and its context."""
+        self._closing = True
+        self._thread.join(timeout=2.0)
         self._executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         if self.context.ok():
@@ -131,14 +175,17 @@ class FleetClient:
     # ------------------------------------------------------------------ waiting
 
     def wait_for(self, predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-        """Poll ``predicate`` (called under the lock) until it is truthy; raise on timeout."""
+        """Poll ``predicate`` (called under the lock) until it is truthy; raise on timeout, or
+        FleetClientError at once if a callback of the client failed."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
+            self.check()
             with self.lock:
                 value = predicate()
             if value:
                 return value
             time.sleep(0.02)
+        self.check()
         raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
 
     def wait_for_robots(self, timeout: float = 60.0) -> None:
@@ -158,9 +205,11 @@ class FleetClient:
         """A service call from the caller's thread (the node spins in the background)."""
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {client.srv_name} is not available")
+        self.check()
         future = client.call_async(request)
         deadline = time.monotonic() + timeout
         while not future.done() and time.monotonic() < deadline:
+            self.check()
             time.sleep(0.01)
         if not future.done():
             raise TimeoutError(f"service {client.srv_name} did not answer in {timeout} s")
