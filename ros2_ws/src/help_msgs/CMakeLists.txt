@@ -7,6 +7,7 @@ find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/Auth.msg"
   "msg/GridCell.msg"
   "msg/Region.msg"
   "msg/Conflict.msg"
@@ -17,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RobotState.msg"
   "msg/WorldState.msg"
   "srv/PlanPath.srv"
+  "srv/Control.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )
 

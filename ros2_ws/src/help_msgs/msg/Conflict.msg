@@ -2,6 +2,7 @@
 # Published on /<robot>/conflicts.
 
 std_msgs/Header header            # stamp: time of the camera frame; frame_id: camera frame
+help_msgs/Auth auth               # signer, counter, time and signature (help_common/auth.py)
 string conflict_id                # unique per detected conflict, stable while it persists
 string robot_id                   # robot whose camera saw it
 string description                # natural-language description m_c of the scene

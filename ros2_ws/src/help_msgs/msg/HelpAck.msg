@@ -7,6 +7,7 @@ uint8 COMPLETED=4                 # the help task has been carried out (re-sent 
 uint8 FAILED=5                    # a committed helper gave up (reset, shutdown, simulator refused)
 
 std_msgs/Header header
+help_msgs/Auth auth               # signer, counter, time and signature (help_common/auth.py)
 string request_id
 string helper_id
 string requester_id

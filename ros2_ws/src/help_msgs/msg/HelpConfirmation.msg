@@ -7,6 +7,7 @@ uint8 CANCEL=3                    # the requester withdraws an earlier ACCEPT
 uint8 CLOSE=4                     # the requester acknowledges COMPLETED or FAILED: the exchange is over
 
 std_msgs/Header header
+help_msgs/Auth auth               # signer, counter, time and signature (help_common/auth.py)
 string request_id
 string requester_id
 string helper_id

@@ -8,6 +8,7 @@ uint8 PLAN_TIMEOUT=3
 uint8 PLAN_ERROR=4
 
 std_msgs/Header header
+help_msgs/Auth auth               # signer, counter, time and signature (help_common/auth.py)
 string request_id
 string helper_id
 uint32 attempt                    # the request attempt this answers (HelpRequest.attempt)

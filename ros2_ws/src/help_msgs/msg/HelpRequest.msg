@@ -1,6 +1,7 @@
 # A robot asks the whole fleet for help. Broadcast on /help/requests.
 
 std_msgs/Header header            # stamp: when the request was (re)sent
+help_msgs/Auth auth               # signer, counter, time and signature (help_common/auth.py)
 string request_id                 # unique id, carried by every later message of this exchange
 string requester_id               # robot that needs help
 uint32 attempt                    # 0 on the first broadcast, +1 on every retry after a failed round

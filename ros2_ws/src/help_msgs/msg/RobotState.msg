@@ -1,6 +1,7 @@
 # What a robot is and does. Published on /<robot>/state (transient local).
 
 std_msgs/Header header
+help_msgs/Auth auth               # signer, counter, time and signature (help_common/auth.py)
 string robot_id
 string robot_type                 # e.g. "forklift", "mobile_picker"
 string capabilities               # NL capabilities, e.g. "can navigate; can lift pallets"

@@ -1,0 +1,257 @@
+"""help_common.auth and help_common.keystore: what a receiver accepts and what it drops."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("cryptography")
+
+from help_common import auth  # noqa: E402
+from help_common.keystore import Keystore, KeystoreError, fleet_key_ids  # noqa: E402
+from help_msgs.msg import GridCell, HelpOffer, RobotState, WorldState  # noqa: E402
+
+TOPIC = "/mobile_1/help/offers"
+
+
+class FakeClock:
+    """Wall clock in ns that the test moves by hand."""
+
+    def __init__(self, start: int = 1_700_000_000 * 10**9) -> None:
+        self.now = start
+
+    def __call__(self) -> int:
+        return self.now
+
+
+@pytest.fixture
+def clock():
+    return FakeClock()
+
+
+@pytest.fixture
+def fleet(clock):
+    signers = {i: auth.Signer(i, auth.generate_key(), 1, clock=clock)
+               for i in ("forklift_1", "forklift_2", "mobile_1", auth.SIMULATOR_ID)}
+    verifier = auth.Verifier(auth.registry_of(signers.values()), clock=clock, window=8)
+    return signers, verifier
+
+
+def offer(helper: str = "forklift_1", tau: int = 5) -> HelpOffer:
+    return HelpOffer(request_id="mobile_1-1", helper_id=helper, can_help=True, tau_help=tau,
+                     tau_new=2, plan=[GridCell(x=1, y=2), GridCell(x=2, y=2)])
+
+
+def test_genuine_message_passes_once(fleet):
+    signers, verifier = fleet
+    msg = signers["forklift_1"].sign(offer(), TOPIC)
+    assert len(bytes(msg.auth.signature)) == auth.SIGNATURE_BYTES
+    assert verifier.verify(msg, TOPIC, "forklift_1").ok
+    again = verifier.verify(msg, TOPIC, "forklift_1")
+    assert (again.ok, again.reason) == (False, "replay")
+
+
+@pytest.mark.parametrize("tamper", [
+    lambda m: setattr(m, "tau_help", 1),
+    lambda m: m.plan.append(GridCell(x=3, y=2)),
+    lambda m: setattr(m.auth, "counter", m.auth.counter + 1),
+    lambda m: setattr(m.auth, "stamp_ns", m.auth.stamp_ns + 1),
+    lambda m: setattr(m.header, "frame_id", "x"),
+])
+def test_tampered_field_is_rejected(fleet, tamper):
+    signers, verifier = fleet
+    msg = signers["forklift_1"].sign(offer(), TOPIC)
+    tamper(msg)
+    verdict = verifier.verify(msg, TOPIC, "forklift_1")
+    assert (verdict.ok, verdict.reason) == (False, "bad_signature")
+
+
+def test_genuine_message_on_another_topic_is_rejected(fleet):
+    signers, verifier = fleet
+    msg = signers["forklift_1"].sign(offer(), TOPIC)
+    assert verifier.verify(msg, "/mobile_2/help/offers", "forklift_1").reason == "bad_signature"
+
+
+def test_unsigned_and_wrong_signer_are_rejected(fleet):
+    signers, verifier = fleet
+    assert verifier.verify(offer(), TOPIC, "forklift_1").reason == "unsigned"
+    # forklift_2 signs an offer that speaks for forklift_1
+    msg = signers["forklift_2"].sign(offer("forklift_1"), TOPIC)
+    assert verifier.verify(msg, TOPIC, "forklift_1").reason == "wrong_signer"
+    # a signer that claims another id but holds a different key
+    impostor = auth.Signer("forklift_1", auth.generate_key(), 1)
+    forged = impostor.sign(offer(), TOPIC)
+    forged.auth.stamp_ns = signers["forklift_1"]._clock()
+    assert verifier.verify(forged, TOPIC, "forklift_1").reason == "bad_signature"
+
+
+def test_unknown_key_and_version_are_rejected(fleet, clock):
+    _, verifier = fleet
+    stranger = auth.Signer("intruder", auth.generate_key(), 1, clock=clock)
+    assert verifier.verify(stranger.sign(offer("intruder"), TOPIC), TOPIC, None
+                           ).reason == "unknown_signer"
+    other_version = auth.Signer("forklift_1", auth.generate_key(), 7, clock=clock)
+    assert verifier.verify(other_version.sign(offer(), TOPIC), TOPIC, "forklift_1"
+                           ).reason == "unknown_signer"
+
+
+def test_timestamp_window(fleet, clock):
+    signers, verifier = fleet
+    old = signers["forklift_1"].sign(offer(), TOPIC)
+    clock.now += int(31e9)
+    assert verifier.verify(old, TOPIC, "forklift_1").reason == "stale"
+    ahead = signers["forklift_1"].sign(offer(), TOPIC)
+    clock.now -= int(10e9)
+    assert verifier.verify(ahead, TOPIC, "forklift_1").reason == "future"
+
+
+def test_reorder_within_window_is_accepted_and_beyond_it_is_not(fleet):
+    signers, verifier = fleet
+    s = signers["forklift_1"]
+    msgs = [s.sign(offer(tau=i), TOPIC) for i in range(12)]
+    assert verifier.verify(msgs[5], TOPIC, "forklift_1").ok
+    assert verifier.verify(msgs[3], TOPIC, "forklift_1").ok       # late, unseen, in window
+    assert verifier.verify(msgs[3], TOPIC, "forklift_1").reason == "replay"
+    assert verifier.verify(msgs[11], TOPIC, "forklift_1").ok
+    assert verifier.verify(msgs[4], TOPIC, "forklift_1").ok       # 11 - 8 < 4
+    assert verifier.verify(msgs[2], TOPIC, "forklift_1").reason == "replay"   # out of window
+    # counters are kept per (signer, topic): another topic has its own sequence
+    other = s.sign(offer(), "/mobile_2/help/offers")
+    assert verifier.verify(other, "/mobile_2/help/offers", "forklift_1").ok
+
+
+def test_forged_message_does_not_advance_the_counter(fleet):
+    signers, verifier = fleet
+    genuine = signers["forklift_1"].sign(offer(), TOPIC)
+    forged = signers["forklift_1"].sign(offer(), TOPIC)
+    forged.auth.counter += 10**6
+    forged.tau_help = 0
+    assert verifier.verify(forged, TOPIC, "forklift_1").reason == "bad_signature"
+    assert verifier.verify(genuine, TOPIC, "forklift_1").ok
+
+
+def test_restarted_signer_continues_above_its_old_counters(fleet, clock):
+    signers, verifier = fleet
+    first = signers["forklift_1"]
+    msgs = [first.sign(offer(), TOPIC) for _ in range(3)]
+    clock.now += 1000
+    restarted = auth.Signer("forklift_1", first._key, 1, clock=clock)
+    new = restarted.sign(offer(), TOPIC)
+    assert new.auth.counter > msgs[-1].auth.counter
+    assert verifier.verify(msgs[-1], TOPIC, "forklift_1").ok
+    assert verifier.verify(new, TOPIC, "forklift_1").ok
+
+
+def test_world_state_with_embedded_robot_states(fleet):
+    signers, verifier = fleet
+    world = WorldState(step=3, robots=[RobotState(robot_id="mobile_1",
+                                                  plan=[GridCell(x=i, y=0) for i in range(9)])])
+    signers[auth.SIMULATOR_ID].sign(world, "/world/state")
+    world.robots[0].plan_revision = 2**32 - 1         # a take-over hidden in an embedded state
+    assert verifier.verify(world, "/world/state", auth.SIMULATOR_ID).reason == "bad_signature"
+    world.robots[0].plan_revision = 0
+    assert verifier.verify(world, "/world/state", auth.SIMULATOR_ID).ok
+    forged = signers["mobile_1"].sign(WorldState(step=4), "/world/state")
+    assert verifier.verify(forged, "/world/state", auth.SIMULATOR_ID).reason == "wrong_signer"
+
+
+# ---------------------------------------------------------------------- keystore
+def test_keystore_create_modes_and_idempotence(tmp_path):
+    root = tmp_path / "ks"
+    store = Keystore.create(root, fleet_key_ids(["mobile_1", "forklift_1"]))
+    assert oct(store.private_dir.stat().st_mode & 0o777) == "0o700"
+    keys = sorted(store.private_dir.iterdir())
+    assert keys and all(p.stat().st_mode & 0o777 == 0o600 for p in keys)
+    ids = store.load_registry().ids()
+    assert {"mobile_1", "mobile_1.detector", "warehouse_sim", "operator", "planner"} <= set(ids)
+    before = store.registry_path.read_text()
+    Keystore.create(root, ["mobile_1"])                 # nothing new: nothing rewritten
+    assert store.registry_path.read_text() == before
+    Keystore.create(root, ["forklift_2"])
+    assert "forklift_2" in store.load_registry().ids()
+    assert store.load_signer("mobile_1").key_version == 1
+
+
+def test_keystore_refuses_readable_private_keys_and_writable_registry(tmp_path):
+    store = Keystore.create(tmp_path / "ks", ["mobile_1"])
+    key = store.private_dir / "mobile_1.v1.pem"
+    key.chmod(0o640)
+    with pytest.raises(KeystoreError, match="mode"):
+        store.load_signer("mobile_1")
+    key.chmod(0o600)
+    store.private_dir.chmod(0o755)
+    with pytest.raises(KeystoreError, match="mode"):
+        store.load_signer("mobile_1")
+    store.private_dir.chmod(0o700)
+    store.registry_path.chmod(0o666)
+    with pytest.raises(KeystoreError, match="mode"):
+        store.load_registry()
+    store.registry_path.chmod(0o644)
+    assert store.load_signer("mobile_1").signer_id == "mobile_1"
+
+
+def test_keystore_rejects_bad_ids_and_foreign_keys(tmp_path):
+    with pytest.raises(KeystoreError):
+        Keystore.create(tmp_path / "ks", ["../etc"])
+    store = Keystore.create(tmp_path / "ks", ["mobile_1", "mobile_2"])
+    # a private key that is not the registry's: refused
+    (store.private_dir / "mobile_1.v1.pem").write_bytes(
+        (store.private_dir / "mobile_2.v1.pem").read_bytes())
+    with pytest.raises(KeystoreError, match="does not match"):
+        store.load_signer("mobile_1")
+
+
+def test_key_rotation(tmp_path):
+    store = Keystore.create(tmp_path / "ks", ["forklift_1"])
+    old = store.load_signer("forklift_1")
+    verifier = store.verifier(reload_every_s=0.0)
+    assert verifier.verify(old.sign(offer(), TOPIC), TOPIC, "forklift_1").ok
+    assert store.rotate("forklift_1") == 2
+    # during the rotation both versions are valid: the old process until it restarts ...
+    assert verifier.verify(old.sign(offer(), TOPIC), TOPIC, "forklift_1").ok
+    new = store.load_signer("forklift_1")
+    assert new.key_version == 2
+    # ... then the restarted one on the new key (the verifier reloaded the registry)
+    assert verifier.verify(new.sign(offer(), TOPIC), TOPIC, "forklift_1").ok
+    store.retire("forklift_1", 1)
+    # the registry file's mtime may not have moved on a coarse clock: bump it
+    os.utime(store.registry_path, ns=(0, store.registry_path.stat().st_mtime_ns + 10**9))
+    verdict = verifier.verify(old.sign(offer(), TOPIC), TOPIC, "forklift_1")
+    assert verdict.reason == "unknown_signer"
+    assert verifier.verify(new.sign(offer(), TOPIC), TOPIC, "forklift_1").ok
+    assert not (store.private_dir / "forklift_1.v1.pem").exists()
+    with pytest.raises(KeystoreError, match="only key"):
+        store.retire("forklift_1", 2)
+
+
+def test_cli_create_list_and_sign(tmp_path):
+    fleet = tmp_path / "fleet.yaml"
+    fleet.write_text("robots:\n  - {id: mobile_1}\n  - {id: forklift_1}\n")
+    ks = tmp_path / "ks"
+    run = [sys.executable, "-m", "help_common.keystore"]
+    out = subprocess.run(run + ["create", "--keystore", str(ks), "--fleet", str(fleet)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    listed = subprocess.run(run + ["list", "--keystore", str(ks)], capture_output=True,
+                            text=True, timeout=60).stdout
+    assert "forklift_1.detector: versions 1" in listed
+    signed = subprocess.run(
+        run + ["sign", "--keystore", str(ks), "/mobile_1/conflicts", "help_msgs/msg/Conflict",
+               "{conflict_id: c1, robot_id: mobile_1, cell: {x: 7, y: 4}}"],
+        capture_output=True, text=True, timeout=60)
+    assert signed.returncode == 0, signed.stderr
+    import yaml
+
+    from help_common.secure_io import fill_message
+    from help_msgs.msg import Conflict
+
+    msg = fill_message(Conflict(), yaml.safe_load(signed.stdout))
+    verifier = Keystore(ks).verifier()
+    assert msg.auth.signer_id == "operator"
+    assert verifier.verify(msg, "/mobile_1/conflicts", ("mobile_1.detector", "operator")).ok
+    assert json.loads((ks / "registry.json").read_text())["format"].startswith("warehouse")
