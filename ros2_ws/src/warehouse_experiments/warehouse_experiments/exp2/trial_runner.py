@@ -20,6 +20,15 @@ Robots pass through each other in these trials (``robot_collisions: false``), as
 paper's grid world, where each robot plans alone; pallets block. The simulator executes the
 plan of the helper the picker awarded (its strategy is ``optimal``); the other strategies are
 judged on the same recorded offers, which do not depend on the strategy.
+
+After the award the runner waits until the simulator adopted the helper's plan (world step a)
+and steps until the pallet is down, the picker reached its goal and the helper finished its
+plan, recording per step the helper's cell, the pallet and the picker (``execution_trace``):
+``execute.ros_realised`` turns it into the realised tau_help and tau_new of the awarded help.
+
+Records are written atomically (temporary file + ``os.replace``); a rerun with the same
+``--out`` skips trials already recorded with the same horizon. An ``OSError`` (disk full, ...)
+ends the run with a message saying what was written.
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,6 +52,7 @@ from help_common.convert import offer_from_record, offer_record
 from stl_planner.gridmap import GridMap, default_map_path
 from warehouse_bringup import fleet as fleet_launch
 from warehouse_experiments.exp2 import core as exp2
+from warehouse_experiments.exp2 import execute, strategies
 
 REQUESTER = "picker_1"
 #: Topics recorded into every trial's bag (plus each robot's inboxes, state and events).
@@ -51,6 +62,24 @@ PER_ROBOT_TOPICS = (names.OFFERS, names.ACKS, names.CONFIRMATIONS, names.STATE, 
 
 class TrialError(RuntimeError):
     """A trial could not be carried out; the message says which step failed."""
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as out:
+            out.write(text)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 def fleet_spec(n_forklifts: int, *, llm_backend: str, bidding_window: float,
@@ -145,7 +174,7 @@ class Experiment:
         (out_dir / "maps").mkdir(parents=True, exist_ok=True)
         (out_dir / "logs").mkdir(parents=True, exist_ok=True)
         base_map = out_dir / "maps" / "base.yaml"
-        base_map.write_text(self.grid.to_yaml_text())
+        write_atomic(base_map, self.grid.to_yaml_text())
         fleet = fleet_launch.fleet_from_dict(
             fleet_spec(n_forklifts, llm_backend=llm_backend, bidding_window=bidding_window,
                        horizon=horizon, map_file=str(base_map)), "experiment2")
@@ -253,7 +282,7 @@ class Experiment:
         self._check_alive()
         name = f"trial_{spec.seed:06d}"
         map_path = self.out_dir / "maps" / f"{name}.yaml"
-        map_path.write_text(trial_map_text(self.grid, spec))
+        write_atomic(map_path, trial_map_text(self.grid, spec))
         self.client.clear()
         self._load_scenario(scenario_text(spec, map_path))
         if not self._camera_seen:
@@ -283,7 +312,7 @@ class Experiment:
                 self.client.node.destroy_timer(timer)
                 node_recorder.stop()
                 writer.close()
-        (self.out_dir / f"{name}.json").write_text(json.dumps(record, indent=1))
+        write_atomic(self.out_dir / f"{name}.json", json.dumps(record, indent=1))
         return record
 
     def _reconfigure(self, values: dict[str, dict[str, Any]], *, need_plan: bool) -> None:
@@ -353,20 +382,13 @@ class Experiment:
         offers = [offer_record(m, i) for i, m in enumerate(
             m for _, m in self.client.offers if m.request_id == rid)]
         # the simulator executes the awarded help
-        steps = 0
-        cleared = False
-        goal = spec.requester.regions[f"{REQUESTER}_goal"][0]
-        while winner is not None and steps < self.max_steps:
-            steps = self._sim_step()
-            picker = self._world_robot(REQUESTER)
-            moved = self._pallet_cell("blocker") not in (None, tuple(spec.help_site))
-            if moved and picker is not None and (picker.cell.x, picker.cell.y) == tuple(goal):
-                cleared = True
-                break
+        trace = self._execute(spec, winner, offers) if winner is not None else None
+        steps = trace["steps"][-1]["step"] if trace and trace["steps"] else 0
+        cleared = bool(trace and trace["cleared"])
         picker = self._world_robot(REQUESTER)
         outcomes = exp2.evaluate_strategies([offer_from_record(r) for r in offers], spec.help_site,
                                             self.grid, strategies)
-        return {
+        record = {
             "trial": name,
             "seed": spec.seed,
             "map": spec.map_name,
@@ -378,21 +400,91 @@ class Experiment:
             "offers": offers,
             "awarded": winner,
             "strategies": {s: vars(o) for s, o in outcomes.items()},
+            "rules": {k: c.as_dict() for k, c in strategies_of(offers, spec, self.grid).items()},
             "cleared": cleared,
             "pallet_cell": self._pallet_cell("blocker"),
             "requester_cell": [picker.cell.x, picker.cell.y] if picker else None,
             "execution_steps": steps,
+            "execution_trace": trace,
             "protocol_seconds": round(decided_at - started, 3),
         }
+        record["realised"] = execute.ros_realised(record, self.grid)
+        return record
+
+    def _world_after(self, step: int, timeout: float = 10.0):
+        """The world state of simulator step ``step`` (or later)."""
+        return self.client.wait_for(
+            lambda: self.world if self.world is not None and self.world.step >= step else None,
+            timeout, f"the world state of step {step}")
+
+    def _execute(self, spec: exp2.TrialSpec, winner: str, offers: list[dict]) -> dict[str, Any]:
+        """Step the awarded help to its end; the per-step trace of helper, pallet and picker.
+
+        Step 0 is the world step at which the simulator adopted the helper's help plan (the
+        runner waits for it before stepping). Stops when the pallet is down, the picker is at
+        its goal and the helper's plan is done, or after ``max_steps`` steps.
+        """
+        offer = next(o for o in offers if o["helper"] == winner and o["can_help"])
+        plan = [tuple(c) for c in offer["plan"]]
+        drop = tuple(offer["help_regions"]["drop_site"][0])
+
+        def adopted():
+            robot = self._world_robot(winner)
+            if robot is None or int(robot.plan_step) != 0:
+                return None
+            cells = [(c.x, c.y) for c in robot.plan]
+            return self.world if cells == plan else None
+
+        world = self.client.wait_for(adopted, 20.0, f"the simulator adopting {winner}'s plan")
+        adopted_step = int(world.step)
+        helper = self._world_robot(winner)
+        picker = self._world_robot(REQUESTER)
+        trace: dict[str, Any] = {
+            "adopted_step": adopted_step,
+            "helper_start": [helper.cell.x, helper.cell.y],
+            "requester_start": [picker.cell.x, picker.cell.y],
+            "steps": [], "cleared": False,
+        }
+        goal = tuple(spec.requester.regions[f"{REQUESTER}_goal"][0])
+        for _ in range(self.max_steps):
+            step = self._sim_step()
+            world = self._world_after(step)
+            helper = self._world_robot(winner)
+            picker = self._world_robot(REQUESTER)
+            pallet = self._pallet_cell("blocker")
+            on_drop = pallet == drop and not helper.carrying
+            trace["steps"].append({
+                "step": int(world.step) - adopted_step,
+                "helper": [helper.cell.x, helper.cell.y],
+                "pallet_on_drop": bool(on_drop),
+                "requester": [picker.cell.x, picker.cell.y],
+                "helper_status": helper.status,
+            })
+            moved = pallet not in (None, tuple(spec.help_site))
+            at_goal = (picker.cell.x, picker.cell.y) == goal
+            trace["cleared"] = trace["cleared"] or (moved and at_goal)
+            done = int(helper.plan_step) >= len(helper.plan) - 1
+            if trace["cleared"] and done:
+                break
+        return trace
+
+
+def strategies_of(offers: list[dict], spec: exp2.TrialSpec, grid: GridMap
+                  ) -> dict[str, strategies.Choice]:
+    """Every selection rule's choice on the trial's answers (see ``exp2.strategies``)."""
+    return strategies.choose_all(offers, spec.help_site, grid.distance)
 
 
 def write_summary(out_dir: Path, results: list[dict], grid: GridMap) -> exp2.Summary:
     """summary.md, summary.json, fig3_added_time.png and fig2_paths.png in ``out_dir``."""
+    from warehouse_experiments.exp2 import summarize
+
     summary = exp2.summarize(results)
-    (out_dir / "summary.md").write_text(summary.table_markdown() + "\n")
-    (out_dir / "summary.json").write_text(json.dumps(vars(summary), indent=1))
+    analysis = summarize.analyse(results, grid, execute_offers=False)
+    write_atomic(out_dir / "summary.md", summarize.markdown({"run": analysis}) + "\n")
+    write_atomic(out_dir / "summary.json", json.dumps(analysis, indent=1))
     if results:
-        exp2.plot_added_time(results, out_dir / "fig3_added_time.png")
+        summarize.plot_added_time(analysis, out_dir / "fig3_added_time.png")
         example = next((r for r in results if r["awarded"]), None)
         if example is not None:
             offer = next(o for o in example["offers"] if o["helper"] == example["awarded"])
@@ -446,26 +538,46 @@ def main(argv: Sequence[str] | None = None) -> int:
     grid = GridMap.load(default_map_path())
     interrupted = False
     results: list[dict] = []
+    written: list[str] = []
     experiment = None
+    todo = []
+    for seed in range(args.seed, args.seed + args.trials):
+        done = _recorded(args.out / f"trial_{seed:06d}.json", args.horizon)
+        if done is not None:
+            results.append(done)
+        else:
+            todo.append(seed)
+    if results:
+        print(f"run_trials: {len(results)} trials already recorded in {args.out}, "
+              f"{len(todo)} to run", file=sys.stderr)
     try:
-        experiment = Experiment(args.out, llm_backend=args.llm_backend,
-                                bidding_window=args.bidding_window, horizon=args.horizon,
-                                record_bags=not args.no_bags)
-        bar = tqdm(range(args.seed, args.seed + args.trials), desc="trials", unit="trial")
+        if todo:
+            experiment = Experiment(args.out, llm_backend=args.llm_backend,
+                                    bidding_window=args.bidding_window, horizon=args.horizon,
+                                    max_steps=args.horizon + 40, record_bags=not args.no_bags)
+        bar = tqdm(todo, desc="trials", unit="trial")
         for seed in bar:
             spec = exp2.generate_trial(grid, seed, horizon=args.horizon)
             try:
                 record = experiment.run_trial(spec, strategies)
             except (TrialError, TimeoutError, ValueError) as exc:
                 record = {"trial": f"trial_{seed:06d}", "seed": seed, "error": str(exc)}
-                (args.out / f"trial_{seed:06d}.json").write_text(json.dumps(record, indent=1))
+                write_atomic(args.out / f"trial_{seed:06d}.json", json.dumps(record, indent=1))
                 tqdm.write(f"trial seed {seed}: {exc}")
                 continue
+            written.append(record["trial"])
             results.append(record)
             bar.set_postfix(cleared=sum(r["cleared"] for r in results))
     except KeyboardInterrupt:
         interrupted = True
         print("\nrun_trials: interrupted; summarising the finished trials", file=sys.stderr)
+    except OSError as exc:
+        print(f"run_trials: cannot write in {args.out}: {exc}\n"
+              f"run_trials: {len(written)} new trial records were written completely this run "
+              f"({', '.join(written[-3:]) or 'none'}{' ...' if len(written) > 3 else ''}); "
+              f"{len(results)} complete records in all; a rerun resumes after them",
+              file=sys.stderr)
+        return 1
     except TrialError as exc:
         print(f"run_trials: {exc}", file=sys.stderr)
         return 1
@@ -475,11 +587,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not results:
         print("run_trials: no trial finished", file=sys.stderr)
         return 1
-    summary = write_summary(args.out, results, grid)
-    print(summary.table_markdown())
+    results.sort(key=lambda r: r["seed"])
+    try:
+        write_summary(args.out, results, grid)
+    except OSError as exc:
+        print(f"run_trials: the {len(results)} trial records are complete, but the summary "
+              f"could not be written: {exc}", file=sys.stderr)
+        return 1
+    print((args.out / "summary.md").read_text())
     print(f"\nresults: {args.out}/ (trial_*.json, summary.md, fig3_added_time.png, "
           f"fig2_paths.png{', bags/' if not args.no_bags else ''})")
     return 130 if interrupted else 0
+
+
+def _recorded(path: Path, horizon: int) -> dict | None:
+    """A complete earlier record of this trial with the same horizon (None: run it)."""
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if "error" in record or record.get("spec", {}).get("horizon") != horizon:
+        return None
+    return record
 
 
 if __name__ == "__main__":
