@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 import importlib.util
-import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-rclpy = pytest.importorskip("rclpy")
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from warehouse_testing import ProcessGroup, TestNode, matched, predicate, wait_for
 
 PEER = Path(__file__).with_name("roundtrip_peer.py")
 _spec = importlib.util.spec_from_file_location("roundtrip_peer", PEER)
@@ -21,28 +18,25 @@ _spec.loader.exec_module(peer)
 
 
 @pytest.fixture(scope="module")
-def node():
-    domain = str(100 + os.getpid() % 100)
-    env = dict(os.environ, ROS_DOMAIN_ID=domain)
-    process = subprocess.Popen(
-        [sys.executable, str(PEER)], env=env, stdout=subprocess.PIPE, text=True
-    )
-    assert process.stdout.readline().strip() == "ready"
-    os.environ["ROS_DOMAIN_ID"] = domain
-    rclpy.init()
-    test_node = rclpy.create_node("roundtrip_test")
-    yield test_node
-    test_node.destroy_node()
-    rclpy.shutdown()
-    process.terminate()
-    assert process.wait(timeout=10) == 0
+def peer_process(ros_env, tmp_path_factory):
+    """The echo peer in its own process; its exit status and log are checked at the end."""
+    group = ProcessGroup(tmp_path_factory.mktemp("roundtrip"), ros_env)
+    process = group.start("roundtrip_peer", [sys.executable, str(PEER)])
+    wait_for(None, predicate("the peer printed ready", lambda: "ready" in process.log_text(),
+                             seen=process.log_tail), timeout=60, processes=[process])
+    yield process
+    group.stop()
+    group.assert_healthy()
 
 
-def _spin_until(node, condition, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and not condition():
-        rclpy.spin_once(node, timeout_sec=0.05)
-    return condition()
+@pytest.fixture
+def node(peer_process, ros_domain):
+    with TestNode(ros_domain, "roundtrip_test") as test_node:
+        yield test_node
+        test_node.check()
+
+
+pytestmark = pytest.mark.multiprocess
 
 
 def test_filler_sets_every_field_to_a_non_default_value():
@@ -58,27 +52,23 @@ def test_message_round_trip(node, name):
     cls = peer.message_class(f"help_msgs/{name}")
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     received = []
-    subscription = node.create_subscription(cls, f"/roundtrip/out/{name}", received.append, qos)
-    publisher = node.create_publisher(cls, f"/roundtrip/in/{name}", qos)
+    subscription = node.node.create_subscription(cls, f"/roundtrip/out/{name}",
+                                                 received.append, qos)
+    publisher = node.node.create_publisher(cls, f"/roundtrip/in/{name}", qos)
     sent = peer.fill(cls(), 5)
-    try:
-        assert _spin_until(node, lambda: publisher.get_subscription_count() > 0)
-        assert _spin_until(node, lambda: subscription.get_publisher_count() > 0)
-        publisher.publish(sent)
-        assert _spin_until(node, lambda: bool(received)), f"no echo of {name}"
-        assert received[0] == sent
-    finally:
-        node.destroy_subscription(subscription)
-        node.destroy_publisher(publisher)
+    wait_for(node, matched(publisher), matched(subscription), timeout=60)
+    publisher.publish(sent)
+    wait_for(node, predicate(f"the echo of {name}", lambda: bool(received)), timeout=60)
+    assert received[0] == sent
 
 
 def test_plan_path_service_round_trip(node):
     from help_msgs.srv import PlanPath
 
-    client = node.create_client(PlanPath, "/roundtrip/plan_path")
-    assert client.wait_for_service(timeout_sec=10.0)
+    client = node.node.create_client(PlanPath, "/roundtrip/plan_path")
+    assert client.wait_for_service(timeout_sec=60.0)
     future = client.call_async(peer.fill(PlanPath.Request(), 7))
-    assert _spin_until(node, future.done)
+    wait_for(node, predicate("the PlanPath answer", future.done), timeout=60)
     response = future.result()
     expected = peer.fill(PlanPath.Response(), 8)
     expected.status = "optimal"  # the peer's verdict that the request arrived intact

@@ -7,22 +7,29 @@ The trial runner's controls (~/step, ~/reset, scenario_yaml at run time) are exe
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
 import sys
 import time
 
 import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
 
-rclpy = pytest.importorskip("rclpy")
+from help_msgs.msg import Conflict, GridCell, RobotState, WorldState
+from warehouse_testing import (
+    ProcessGroup,
+    TestNode,
+    assert_never,
+    matched,
+    predicate,
+    publishers,
+    services,
+    subscribers,
+    wait_for,
+)
 
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
-from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-
-from help_msgs.msg import Conflict, GridCell, RobotState, WorldState  # noqa: E402
+pytestmark = pytest.mark.multiprocess
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -42,58 +49,33 @@ robots:
 
 
 @pytest.fixture(scope="module")
-def ros_env(tmp_path_factory):
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(10 + os.getpid() % 80)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["PYTHONUNBUFFERED"] = "1"
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+def ros_env_nodes(ros_env, ros_domain, tmp_path_factory):
     scenario = tmp_path_factory.mktemp("scn") / "scenario.yaml"
     scenario.write_text(SCENARIO)
-    logs = tmp_path_factory.mktemp("logs")
-    procs = []
+    group = ProcessGroup(tmp_path_factory.mktemp("logs"), ros_env)
 
-    def start(name: str, module: str, *ros_args: str) -> subprocess.Popen:
-        out = open(logs / f"{name}.log", "w")  # noqa: SIM115 - closed with the process
-        proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *ros_args],
-                                env=env, stdout=out, stderr=subprocess.STDOUT)
-        procs.append((name, proc, out))
-        return proc
+    def start(name: str, module: str, *ros_args: str):
+        return group.start(name, [sys.executable, "-m", module, "--ros-args", *ros_args])
 
     start("sim", "warehouse_sim.sim_node", "-p", f"scenario_file:={scenario}",
           "-p", "autostart:=false", "-p", "step_period:=0.1")
     start("detector", "warehouse_sim.detector_node", "-r", "__ns:=/mobile_1")
-    rclpy.init()
-    node = rclpy.create_node("integration_test")
-    yield node, procs, logs
-    node.destroy_node()
-    rclpy.shutdown()
-    for _, proc, _ in procs:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-    for _, proc, out in procs:
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        out.close()
+    node = TestNode(ros_domain, "integration_test")
+    try:
+        yield node, group
+    finally:
+        node.close()
+        group.stop()
+    group.assert_healthy()
+    node.check()
 
 
-def spin_until(node, predicate, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
-        if predicate():
-            return True
-    return False
-
-
-def call(node, client, request, timeout: float = 10.0):
+def call(node: TestNode, group: ProcessGroup, client, request, timeout: float = 60.0):
+    wait_for(node, services(client.srv_name), timeout=timeout, processes=list(group))
     assert client.wait_for_service(timeout_sec=timeout), f"no service {client.srv_name}"
     future = client.call_async(request)
-    assert spin_until(node, future.done, timeout), f"{client.srv_name} did not answer"
+    wait_for(node, predicate(f"an answer of {client.srv_name}", future.done), timeout=timeout,
+             processes=list(group))
     return future.result()
 
 
@@ -101,8 +83,10 @@ def robot_in(state: WorldState, robot_id: str) -> RobotState | None:
     return next((r for r in state.robots if r.robot_id == robot_id), None)
 
 
-def test_blocked_robot_gets_one_conflict_with_the_pallet_cell(ros_env):
-    node, procs, logs = ros_env
+def test_blocked_robot_gets_one_conflict_with_the_pallet_cell(ros_env_nodes):
+    tn, group = ros_env_nodes
+    node = tn.node
+    procs = list(group)
     worlds: list[WorldState] = []
     conflicts: list[Conflict] = []
     node.create_subscription(WorldState, "/world/state", worlds.append, LATCHED)
@@ -112,28 +96,40 @@ def test_blocked_robot_gets_one_conflict_with_the_pallet_cell(ros_env):
     reset = node.create_client(Trigger, "/warehouse_sim/reset")
     set_params = node.create_client(SetParameters, "/warehouse_sim/set_parameters")
 
-    assert spin_until(node, lambda: worlds and robot_in(worlds[-1], "mobile_1"), 30), \
-        (logs / "sim.log").read_text()
+    def world_has(robot: str):
+        return predicate(f"/world/state with {robot}",
+                         lambda: worlds and robot_in(worlds[-1], robot) is not None,
+                         seen=lambda: f"{len(worlds)} world states")
+
+    def world(what: str, fn):
+        return predicate(what, lambda: bool(worlds) and fn(worlds[-1]),
+                         seen=lambda: f"last: {worlds[-1] if worlds else None}")
+
+    wait_for(tn, world_has("mobile_1"), timeout=60, processes=procs)
     assert worlds[-1].pallet_ids == ["blocker"]
-    # wait until the detector is up and listening before the robot moves
-    assert spin_until(node, lambda: node.count_publishers("/mobile_1/conflicts") > 0
-                      and node.count_subscribers("/mobile_1/camera/image_raw") > 0, 30), \
-        (logs / "detector.log").read_text()
+    # the detector is up and listening, and the simulator listens to the robot's state,
+    # before the robot moves
+    wait_for(tn, publishers("/mobile_1/conflicts"), subscribers("/mobile_1/camera/image_raw"),
+             matched(state_pub), timeout=60, processes=procs)
 
     plan = RobotState(robot_id="mobile_1", robot_type="mobile_picker",
                       capabilities="can navigate; cannot lift pallets",
                       cell=GridCell(x=7, y=0), status="executing", plan_revision=1,
                       plan=[GridCell(x=7, y=y) for y in range(0, 7)])
     state_pub.publish(plan)
-    assert spin_until(node, lambda: robot_in(worlds[-1], "mobile_1").plan_revision == 1, 10)
+    wait_for(tn, world("plan revision 1 adopted",
+                       lambda w: robot_in(w, "mobile_1").plan_revision == 1),
+             timeout=60, processes=procs)
 
     for expected in range(1, 5):
-        assert call(node, step, Trigger.Request()).message == f"step {expected}"
-    assert spin_until(node, lambda: worlds[-1].step == 4, 10)
+        assert call(tn, group, step, Trigger.Request()).message == f"step {expected}"
+    blocked_at = time.monotonic()
+    wait_for(tn, world("step 4", lambda w: w.step == 4), timeout=60, processes=procs)
     robot = robot_in(worlds[-1], "mobile_1")
     assert (robot.cell.x, robot.cell.y) == (7, 2) and robot.status == "blocked"
 
-    assert spin_until(node, lambda: conflicts, 10), (logs / "detector.log").read_text()
+    wait_for(tn, predicate("a conflict", lambda: conflicts), timeout=60, processes=procs)
+    took = time.monotonic() - blocked_at
     conflict = conflicts[0]
     assert (conflict.cell.x, conflict.cell.y) == (7, 3)
     assert conflict.object_type == "pallet" and conflict.detector == "opencv"
@@ -141,17 +137,20 @@ def test_blocked_robot_gets_one_conflict_with_the_pallet_cell(ros_env):
     assert conflict.blocked_fraction == pytest.approx(1.0) and conflict.duration == 0
     assert "(7, 3)" in conflict.description
 
-    for _ in range(2):                      # the same blockage is not reported again
-        call(node, step, Trigger.Request())
-    spin_until(node, lambda: len(conflicts) > 1, 1.0)
-    assert len(conflicts) == 1
+    # the same blockage is not reported again: two more frames, and then at least as long as
+    # the first report took (twice, for slack) without a second one
+    for _ in range(2):
+        call(tn, group, step, Trigger.Request())
+    wait_for(tn, world("step 6", lambda w: w.step == 6), timeout=60, processes=procs)
+    assert_never(tn, predicate("a second conflict report", lambda: len(conflicts) > 1),
+                 duration=max(2 * took, 2.0))
 
     # run-time scenario loading through the parameter, then a refused bad scenario
     good = SetParameters.Request(parameters=[Parameter(
         name="scenario_yaml",
         value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=OTHER_SCENARIO))])
-    assert call(node, set_params, good).results[0].successful
-    assert spin_until(node, lambda: robot_in(worlds[-1], "forklift_1") is not None, 10)
+    assert call(tn, group, set_params, good).results[0].successful
+    wait_for(tn, world_has("forklift_1"), timeout=60, processes=procs)
     robot = robot_in(worlds[-1], "mobile_1")
     assert worlds[-1].step == 0 and (robot.cell.x, robot.cell.y) == (4, 0)
     assert list(worlds[-1].pallet_ids) == []
@@ -159,21 +158,19 @@ def test_blocked_robot_gets_one_conflict_with_the_pallet_cell(ros_env):
         name="scenario_yaml",
         value=ParameterValue(type=ParameterType.PARAMETER_STRING,
                              string_value="robots: [{id: x, start: [2, 2]}]"))])
-    result = call(node, set_params, bad).results[0]
+    result = call(tn, group, set_params, bad).results[0]
     assert not result.successful and "not a free map cell" in result.reason
 
-    assert call(node, step, Trigger.Request()).message == "step 1"
-    assert spin_until(node, lambda: worlds[-1].step == 1, 10)
-    assert call(node, reset, Trigger.Request()).success
-    assert spin_until(node, lambda: worlds[-1].step == 0, 10)
+    assert call(tn, group, step, Trigger.Request()).message == "step 1"
+    wait_for(tn, world("step 1", lambda w: w.step == 1), timeout=60, processes=procs)
+    assert call(tn, group, reset, Trigger.Request()).success
+    wait_for(tn, world("step 0 after the reset", lambda w: w.step == 0), timeout=60,
+             processes=procs)
 
 
-def test_nodes_stop_cleanly_on_sigint(ros_env):
-    _, procs, logs = ros_env
-    for name, proc, out in procs:
-        assert proc.poll() is None, f"{name} died early:\n{(logs / f'{name}.log').read_text()}"
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=10) == 0
-        out.flush()
-        text = (logs / f"{name}.log").read_text()
-        assert "Traceback" not in text, text
+def test_nodes_stop_cleanly_on_sigint(ros_env_nodes):
+    _, group = ros_env_nodes
+    for proc in group:
+        assert proc.poll() is None, f"{proc.name} died early:\n{proc.log_tail()}"
+        assert proc.stop() == 0, proc.log_tail()
+        assert not proc.problems(), proc.problems()

@@ -70,7 +70,6 @@ class ManagedProcess:
                 except ProcessLookupError:
                     pass
                 self.popen.wait(timeout=10)
-        self._log.flush()
         if not self._log.closed:
             self._log.close()
         return self.popen.returncode
