@@ -8,18 +8,32 @@ what the report says.
 
 from __future__ import annotations
 
-import importlib.util
+import os
 
 import numpy as np
 import pytest
 
 from warehouse_sim.vlm_detector import VlmLoadError, build_question, parse_vlm_answer
+from warehouse_testing import optional_dependency
 
-HAVE_TORCH = all(importlib.util.find_spec(m) for m in ("torch", "transformers", "tokenizers",
-                                                        "PIL"))
-needs_torch = pytest.mark.skipif(
-    not HAVE_TORCH, reason="torch, transformers, tokenizers and Pillow are needed for the VLM "
-    "backend (pip install torch==2.13.0 'transformers>=4.50,<6')")
+VLM_MODULES = ("torch", "transformers", "tokenizers", "PIL")
+
+
+def require_vlm_stack() -> None:
+    """Skip without the VLM stack -- a failure under WAREHOUSE_HELP_STRICT=1, because
+    scripts/setup.sh installs requirements-vlm.txt unless WAREHOUSE_HELP_NO_VLM is set."""
+    if os.environ.get("WAREHOUSE_HELP_NO_VLM"):
+        pytest.skip("WAREHOUSE_HELP_NO_VLM is set: setup.sh did not install the VLM stack")
+    for module in VLM_MODULES:
+        optional_dependency(module, "the VLM backend (requirements-vlm.txt)")
+
+
+@pytest.fixture
+def vlm_stack() -> None:
+    require_vlm_stack()
+
+
+needs_torch = pytest.mark.usefixtures("vlm_stack")
 
 
 def test_parse_full_answer():
