@@ -99,3 +99,23 @@ def test_summary_and_figures(trials):
     assert summary.mean_added_time["optimal"] <= summary.mean_added_time["first"]
     for name in ("summary.md", "fig3_added_time.png", "fig2_paths.png"):
         assert (out / name).stat().st_size > 0
+
+
+def test_realised_tau_of_the_awarded_help_agrees_with_the_core_execution(trials):
+    """The ROS execution and the simulator core realise the same times for the same offer."""
+    from warehouse_experiments.exp2 import execute
+
+    _, grid, records = trials
+    for record in records:
+        ros = record["realised"]
+        assert ros is not None and ros["helper"] == record["awarded"]
+        offer = next(o for o in record["offers"] if o["helper"] == record["awarded"])
+        core = execute.execute_offer(grid, record["spec"], offer)
+        # the pallet is set down exactly when offered, in both executions
+        assert ros["tau_help_world"] == offer["tau_help"] == core.tau_help_world
+        assert ros["tau_help_monitor"] == offer["tau_help"]
+        assert ros["matches"] == core.matches, (record["trial"], core.problems)
+        if core.matches:
+            assert ros["tau_new_realised"] == offer["tau_new"]
+        # the picker drives on as soon as the pallet is off x_c
+        assert ros["requester_wait"] == core.passable
