@@ -83,7 +83,10 @@ def register_workspace_types(
             type_name = f'{pkg}/msg/{Path(entry).stem}'
             if type_name in store.fielddefs:
                 continue
-            text = (Path(prefix) / 'share' / pkg / entry).read_text(encoding='utf-8')
+            try:
+                text = (Path(prefix) / 'share' / pkg / entry).read_text(encoding='utf-8')
+            except OSError:  # listed but not installed (yet): a half-finished rebuild
+                continue
             missing.update(get_types_from_msg(text, type_name))
     if missing:
         store.register(missing)
@@ -375,19 +378,28 @@ def _format_size(size: int) -> str:
 
 
 def _seconds(ns: int) -> str:
-    milliseconds = ns // 10**6
-    return f'{milliseconds // 1000}.{milliseconds % 1000:03d}'
+    """Seconds with all nine fraction digits, as Jazzy's bag info prints them."""
+    seconds, fraction = divmod(ns, 10**9)
+    return f'{seconds}.{fraction:09d}'
 
 
 def _time_point(ns: int) -> str:
     stamp = datetime.datetime.fromtimestamp(ns // 10**9)
-    milliseconds = (ns // 10**6) % 1000
     return (f"{stamp.strftime('%b')} {stamp.day:2d} {stamp.year} "
-            f"{stamp.strftime('%H:%M:%S')}.{milliseconds:03d} ({_seconds(ns)})")
+            f"{stamp.strftime('%H:%M:%S')}.{ns % 10**9:09d} ({_seconds(ns)})")
+
+
+def format_topic_names(info: BagInfo) -> str:
+    """`ros2 bag info -t`: one topic name a line (service event topics left out)."""
+    return ''.join(f'{t.name}\n' for t in info.topics if not _is_service_event(t))
+
+
+def _is_service_event(topic: TopicSummary) -> bool:
+    return topic.name.endswith('/_service_event') and '/srv/' in topic.type
 
 
 def format_info(info: BagInfo) -> str:
-    """The text `ros2 bag info` prints (Jazzy layout: 19-column labels)."""
+    """The text `ros2 bag info` prints (Jazzy layout: 19-column labels, nanoseconds)."""
     pad = ' ' * 19
     lines = ['', 'Files:             ' + (f'\n{pad}'.join(info.files))]
     lines += [

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -31,7 +32,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ros2_lite.bag import BagRecorder, iter_messages, read_info, topic_qos_profiles
 from ros2_lite.errors import CliError
-from ros2_lite.session import Session, is_hidden
+from ros2_lite.session import Session, expand_name, is_hidden
 from ros2_lite.typenames import load_interface
 
 RECORD_DEPTH = 100  # generous queue: a recorder should not drop bursts
@@ -199,12 +200,56 @@ def playback_qos(offers: list[Any]) -> QoSProfile:
     )
 
 
+def parse_remaps(rules: Iterable[str]) -> dict[str, str]:
+    """`--remap from:=to` rules as {'/from': '/to'} (relative names live under '/')."""
+    remaps: dict[str, str] = {}
+    for rule in rules:
+        source, sep, target = rule.partition(':=')
+        if not sep or not source.strip() or not target.strip():
+            raise CliError(f"invalid remap rule '{rule}': expected 'old_topic:=new_topic'")
+        if ':' in source:
+            raise CliError(f"remap rule '{rule}': node-specific rules (node:from:=to) are not "
+                           'supported')
+        remaps[expand_name(source)] = expand_name(target)
+    return remaps
+
+
+def select_topics(
+    names: Iterable[str], topics: Iterable[str] | None = None, regex: str | None = None,
+    exclude_regex: str | None = None, exclude_topics: Iterable[str] = (),
+) -> list[str]:
+    """The bag topics a replay publishes, with rosbag2's rules.
+
+    topics and regex select (either one is enough; neither: every topic); exclude_topics
+    and exclude_regex then drop topics again.
+    """
+    try:
+        pattern = re.compile(regex) if regex else None
+        excluded = re.compile(exclude_regex) if exclude_regex else None
+    except re.error as exc:
+        raise CliError(f'invalid regular expression: {exc}') from None
+    wanted = None if topics is None else {expand_name(t) for t in topics}
+    dropped = {expand_name(t) for t in exclude_topics}
+    chosen = []
+    for name in names:
+        picked = (wanted is None and pattern is None) or (
+            (wanted is not None and name in wanted)
+            or (pattern is not None and pattern.search(name) is not None))
+        if picked and name not in dropped and not (excluded and excluded.search(name)):
+            chosen.append(name)
+    return chosen
+
+
 def play(
     path: str | os.PathLike[str], rate: float = 1.0, loop: bool = False,
     topics: Iterable[str] | None = None, start_offset: float = 0.0, delay: float = 0.0,
     clock_hz: float = 0.0, wait_for_subscribers: float = 4.0, node: Node | None = None,
     should_stop: Callable[[], bool] | None = None, log: Logger | None = None,
-    domain_id: int | None = None,
+    domain_id: int | None = None, regex: str | None = None,
+    exclude_regex: str | None = None, exclude_topics: Iterable[str] = (),
+    remap: dict[str, str] | None = None, start_paused: bool = False,
+    spin: Callable[[float], None] | None = None, controls: bool | None = None,
+    keyboard: bool = False,
 ) -> int:
     """Publish a bag's messages with their recorded spacing / rate; returns messages sent.
 
@@ -213,7 +258,14 @@ def play(
     subscribers to match (discovery can take seconds; messages sent before a volatile
     subscriber matched are lost); play starts earlier once matches stop changing.
     clock_hz > 0 also publishes the bag time on /clock. domain_id: ROS domain of the
-    private node (default: ROS_DOMAIN_ID).
+    private node (default: ROS_DOMAIN_ID). topics/regex/exclude_*: see select_topics;
+    remap: {'/bag/topic': '/published/as'}.
+    start_paused: wait for a resume before the first message. controls (default: only
+    for the private node) offers std_srvs services `~/pause`, `~/resume`,
+    `~/toggle_paused` (Empty) and `~/is_paused` (Trigger, success = paused) on the player
+    node; they are answered while play spins: spin(seconds) runs the node's callbacks
+    (the private node's executor when node is None; pass one for a node of your own, else
+    nobody answers). keyboard: space toggles pause when stdin is the terminal.
     """
     if not rate > 0:
         raise CliError(f'--rate must be > 0, got {rate}')
@@ -221,19 +273,26 @@ def play(
         raise CliError('--start-offset and --delay must be >= 0')
     info = read_info(path)
     offers = topic_qos_profiles(path)
-    wanted = None if topics is None else {t if t.startswith('/') else f'/{t}' for t in topics}
+    chosen = set(select_topics([t.name for t in info.topics], topics, regex, exclude_regex,
+                               exclude_topics))
+    remap = remap or {}
     session = None if node is not None else Session(
         'rosbag2_player', hidden=False, enable_rosout=True, handle_signals=False,
         domain_id=domain_id)
     player = node if node is not None else session.node
+    if spin is None and session is not None:
+        spin = session.spin_once
     say = log or (lambda text: player.get_logger().info(text))
     stop = should_stop or (lambda: False)
     publishers: dict[str, Any] = {}
     clock: _BagClock | None = None
+    control = _PlaybackControl(player, start_paused,
+                               services=session is not None if controls is None else controls,
+                               keyboard=keyboard)
     sent = 0
     try:
         for summary in info.topics:
-            if wanted is not None and summary.name not in wanted:
+            if summary.name not in chosen:
                 continue
             try:
                 msg_class = load_interface(summary.type)
@@ -241,23 +300,28 @@ def play(
                 player.get_logger().warning(f"Not playing topic '{summary.name}': {exc}")
                 continue
             publishers[summary.name] = player.create_publisher(
-                msg_class, summary.name, playback_qos(offers.get(summary.name, [])))
+                msg_class, remap.get(summary.name, summary.name),
+                playback_qos(offers.get(summary.name, [])))
         if clock_hz > 0:
             clock = _BagClock(player, clock_hz, rate)
         if not publishers or info.message_count == 0:
             say('Nothing to play')
             return 0
         say(f"Playing '{info.path}' at rate {rate:g}: {len(publishers)} topics")
-        _await_subscribers(list(publishers.values()), wait_for_subscribers, stop)
+        timeline = _Timeline(rate, stop, clock, control, spin)
+        _await_subscribers(list(publishers.values()), wait_for_subscribers, stop,
+                           timeline.idle)
+        if control.paused:
+            say('Paused: resume with the space key or '
+                f"'ros2 service call {player.get_fully_qualified_name()}/resume "
+                "std_srvs/srv/Empty'")
         start_ns = info.start_ns + int(start_offset * 1e9)
         while not stop():
-            t0 = time.monotonic() + delay
-            if clock is not None:
-                clock.restart(t0, start_ns)
+            timeline.restart(time.monotonic() + delay, start_ns)
             for topic, _type, stamp, data in iter_messages(path, publishers):
                 if stamp < start_ns:
                     continue
-                if not _wait_until(t0 + (stamp - start_ns) / 1e9 / rate, stop, clock):
+                if not timeline.wait_for(stamp):
                     break
                 publishers[topic].publish(bytes(data))
                 sent += 1
@@ -268,6 +332,7 @@ def play(
         say(f'Playback finished: {sent} messages')
         return sent
     finally:
+        control.close()
         for publisher in publishers.values():
             player.destroy_publisher(publisher)
         if clock is not None:
@@ -277,10 +342,12 @@ def play(
 
 
 SETTLE = 0.5  # seconds without new matches after which discovery is taken as done
+STEP = 0.05  # seconds; longest sleep of the replay loop (reaction time to stop/pause)
 
 
-def _await_subscribers(publishers: list[Any], patience: float, stop: Callable[[], bool]) -> None:
-    """Sleep until some publisher has subscribers and the counts settled, or patience ends."""
+def _await_subscribers(publishers: list[Any], patience: float, stop: Callable[[], bool],
+                       idle: Callable[[float], None]) -> None:
+    """Idle until some publisher has subscribers and the counts settled, or patience ends."""
     start = time.monotonic()
     last: tuple[int, ...] | None = None
     changed = start
@@ -293,7 +360,146 @@ def _await_subscribers(publishers: list[Any], patience: float, stop: Callable[[]
             last, changed = counts, now
         elif any(counts) and now - changed >= SETTLE:
             return
-        time.sleep(0.05)
+        idle(STEP)
+
+
+class _Keyboard:
+    """Single key presses from the controlling terminal (cbreak mode, restored on close)."""
+
+    def __init__(self) -> None:
+        import termios
+        import tty
+
+        self.fd = sys.stdin.fileno()
+        self._saved = termios.tcgetattr(self.fd)
+        tty.setcbreak(self.fd)
+
+    @staticmethod
+    def usable() -> bool:
+        """stdin is a terminal and this process is in its foreground (no SIGTTOU)."""
+        try:
+            fd = sys.stdin.fileno()
+            return os.isatty(fd) and os.tcgetpgrp(fd) == os.getpgrp()
+        except (OSError, ValueError, AttributeError):
+            return False
+
+    def read(self) -> str:
+        """Keys typed since the last call ('' if none); never blocks."""
+        import select
+
+        ready, _, _ = select.select([self.fd], [], [], 0)
+        return os.read(self.fd, 64).decode(errors='ignore') if ready else ''
+
+    def close(self) -> None:
+        import termios
+
+        termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
+
+
+class _PlaybackControl:
+    """Pause state of one replay, switched by services on the player node or the space key."""
+
+    def __init__(self, node: Node, paused: bool, services: bool, keyboard: bool) -> None:
+        self.paused = paused
+        self._node = node
+        self._services: list[Any] = []
+        self._keyboard: _Keyboard | None = None
+        if services:
+            from std_srvs.srv import Empty, Trigger
+
+            for verb, handler in (('pause', self._pause), ('resume', self._resume),
+                                  ('toggle_paused', self._toggle)):
+                self._services.append(node.create_service(Empty, f'~/{verb}', handler))
+            self._services.append(node.create_service(Trigger, '~/is_paused', self._is_paused))
+        if keyboard and _Keyboard.usable():
+            try:
+                self._keyboard = _Keyboard()
+            except OSError:
+                self._keyboard = None
+
+    def _pause(self, _request: Any, response: Any) -> Any:
+        self.paused = True
+        return response
+
+    def _resume(self, _request: Any, response: Any) -> Any:
+        self.paused = False
+        return response
+
+    def _toggle(self, _request: Any, response: Any) -> Any:
+        self.paused = not self.paused
+        return response
+
+    def _is_paused(self, _request: Any, response: Any) -> Any:
+        response.success = self.paused
+        response.message = 'paused' if self.paused else 'playing'
+        return response
+
+    def poll(self) -> None:
+        """Apply key presses: space toggles pause."""
+        if self._keyboard is not None and ' ' in self._keyboard.read():
+            self.paused = not self.paused
+            self._node.get_logger().info('Paused' if self.paused else 'Resumed')
+
+    def close(self) -> None:
+        """Restore the terminal and remove the services."""
+        if self._keyboard is not None:
+            self._keyboard.close()
+            self._keyboard = None
+        for service in self._services:
+            self._node.destroy_service(service)
+        self._services.clear()
+
+
+class _Timeline:
+    """Maps bag time to wall (monotonic) time; a pause shifts the rest of the bag later."""
+
+    def __init__(self, rate: float, stop: Callable[[], bool], clock: _BagClock | None,
+                 control: _PlaybackControl, spin: Callable[[float], None] | None) -> None:
+        self.rate = rate
+        self.stop = stop
+        self.clock = clock
+        self.control = control
+        self._spin = spin
+        self.t0 = time.monotonic()
+        self.start_ns = 0
+        self._paused_at: float | None = None
+
+    def idle(self, seconds: float) -> None:
+        """Let time pass, answering the player's services meanwhile when we can spin."""
+        if self._spin is not None:
+            self._spin(seconds)
+        else:
+            time.sleep(seconds)
+
+    def restart(self, t0: float, start_ns: int) -> None:
+        """Bag time start_ns is due at monotonic time t0 (start of each loop)."""
+        self.t0, self.start_ns = t0, start_ns
+        if self.clock is not None:
+            self.clock.restart(t0, start_ns)
+
+    def wait_for(self, stamp: int) -> bool:
+        """Idle until the message stamped stamp is due (pauses included); False on stop."""
+        while not self.stop():
+            now = time.monotonic()
+            self.control.poll()
+            if self.control.paused:
+                if self._paused_at is None:
+                    self._paused_at = now
+                if self.clock is not None:
+                    self.clock.tick(now, frozen_at=self._paused_at)
+                self.idle(STEP)
+                continue
+            if self._paused_at is not None:  # resumed: everything left moves later
+                self.t0 += now - self._paused_at
+                self._paused_at = None
+                if self.clock is not None:
+                    self.clock.t0 = self.t0
+            due = self.t0 + (stamp - self.start_ns) / 1e9 / self.rate
+            if now >= due:
+                return True
+            wake = due if self.clock is None else min(due, self.clock.tick(now))
+            self.idle(min(STEP, max(0.0, wake - now)))
+        return False
 
 
 class _BagClock:
@@ -315,23 +521,13 @@ class _BagClock:
         """Bag time start_ns corresponds to monotonic time t0."""
         self.t0, self.start_ns, self.next_due = t0, start_ns, time.monotonic()
 
-    def tick(self, now: float) -> float:
-        """Publish if due; return the monotonic time of the next tick."""
+    def tick(self, now: float, frozen_at: float | None = None) -> float:
+        """Publish if due (the bag time at frozen_at while paused); next tick's time."""
         if now >= self.next_due:
             msg = self._message_class()
-            bag_ns = self.start_ns + int(max(0.0, now - self.t0) * self.rate * 1e9)
+            at = now if frozen_at is None else frozen_at
+            bag_ns = self.start_ns + int(max(0.0, at - self.t0) * self.rate * 1e9)
             msg.clock.sec, msg.clock.nanosec = divmod(bag_ns, 10**9)
             self.publisher.publish(msg)
             self.next_due = max(self.next_due + self.period, now)
         return self.next_due
-
-
-def _wait_until(due: float, stop: Callable[[], bool], clock: _BagClock | None) -> bool:
-    """Sleep until the monotonic time due, ticking /clock meanwhile; False on stop."""
-    while not stop():
-        now = time.monotonic()
-        wake = due if clock is None else min(due, clock.tick(now))
-        if now >= due:
-            return True
-        time.sleep(min(0.05, max(0.0, wake - now)))
-    return False

@@ -16,7 +16,8 @@ from typing import Any, NoReturn
 from ros2_lite.errors import CliError
 
 DESCRIPTION = ('ros2 is an extensible command-line tool for ROS 2. This is ros2_lite, the '
-               'subset for the PyPI-wheels install (topic, node, service, interface, bag).')
+               'subset for the PyPI-wheels install (topic, node, service, param, interface, '
+               'bag).')
 
 
 class _Parser(argparse.ArgumentParser):
@@ -38,6 +39,50 @@ def _register_interface(subparsers: Any) -> None:
     p.add_argument('type', help="Interface type, e.g. 'help_msgs/msg/HelpOffer' or "
                    "'std_srvs/srv/SetBool' ('-' reads it from stdin)")
     p.set_defaults(func=cmd_interface_show)
+
+    p = verbs.add_parser('list', help='List all interface types available')
+    only = p.add_mutually_exclusive_group()
+    only.add_argument('-m', '--only-msgs', action='store_true', help='Print out only the messages')
+    only.add_argument('-s', '--only-srvs', action='store_true', help='Print out only the services')
+    only.add_argument('-a', '--only-actions', action='store_true',
+                      help='Print out only the actions')
+    p.set_defaults(func=cmd_interface_list)
+
+    p = verbs.add_parser('package', help='Output a list of available interface types within '
+                                         'one package')
+    p.add_argument('package_name', help="Name of the ROS package (e.g. 'std_msgs')")
+    p.set_defaults(func=cmd_interface_package)
+
+    p = verbs.add_parser('packages', help='Output a list of packages that provide interfaces')
+    p.set_defaults(func=cmd_interface_packages)
+
+
+def cmd_interface_list(args: argparse.Namespace) -> int:
+    """Every installed interface, grouped by kind."""
+    from ros2_lite.interface import list_text
+
+    kinds = (('msg',) if args.only_msgs else ('srv',) if args.only_srvs
+             else ('action',) if args.only_actions else ('msg', 'srv', 'action'))
+    sys.stdout.write(list_text(kinds))
+    return 0
+
+
+def cmd_interface_package(args: argparse.Namespace) -> int:
+    """'pkg/kind/Type' of every interface of one package."""
+    from ros2_lite.interface import package_interfaces
+
+    for name in package_interfaces(args.package_name):
+        print(f'{args.package_name}/{name}')
+    return 0
+
+
+def cmd_interface_packages(_args: argparse.Namespace) -> int:
+    """Names of the packages that provide interfaces."""
+    from ros2_lite.interface import interface_packages
+
+    for name in interface_packages():
+        print(name)
+    return 0
 
 
 def cmd_interface_show(args: argparse.Namespace) -> int:
@@ -79,6 +124,7 @@ def _register_bag(subparsers: Any) -> None:
 
     p = verbs.add_parser('info', help='Print information about a bag to the screen')
     p.add_argument('bag_path', help='Bag to open (directory, or a .mcap/.db3 file)')
+    p.add_argument('-t', '--topic-name', action='store_true', help='Only display topic names')
     p.set_defaults(func=cmd_bag_info)
 
     p = verbs.add_parser('play', help='Play back ROS data from a bag')
@@ -86,6 +132,19 @@ def _register_bag(subparsers: Any) -> None:
     p.add_argument('-r', '--rate', type=float, default=1.0, help='Rate at which to play back')
     p.add_argument('-l', '--loop', action='store_true', help='Enables loop playback')
     p.add_argument('--topics', nargs='+', default=None, help='Topics to replay')
+    p.add_argument('-e', '--regex', default=None,
+                   help='Replay only topics matching this regular expression')
+    p.add_argument('-x', '--exclude-regex', default=None,
+                   help='Do not replay topics matching this regular expression')
+    p.add_argument('--exclude-topics', nargs='+', default=[],
+                   help='Topics not to replay')
+    p.add_argument('-m', '--remap', nargs='+', default=[], metavar='FROM:=TO',
+                   help='Topics to remap: old_topic:=new_topic (several separated by spaces)')
+    p.add_argument('-p', '--start-paused', action='store_true',
+                   help='Start paused; resume with the space key or '
+                        "'ros2 service call /rosbag2_player/resume std_srvs/srv/Empty'")
+    p.add_argument('--disable-keyboard-controls', action='store_true',
+                   help='Disable the keyboard controls (space: pause/resume)')
     p.add_argument('--start-offset', type=float, default=0.0,
                    help='Start the playback this many seconds into the bag')
     p.add_argument('-d', '--delay', type=float, default=0.0,
@@ -121,36 +180,42 @@ def cmd_bag_record(args: argparse.Namespace) -> int:
 
 def cmd_bag_info(args: argparse.Namespace) -> int:
     """Print the summary of a bag."""
-    from ros2_lite.bag import format_info, read_info
+    from ros2_lite.bag import format_info, format_topic_names, read_info
 
-    sys.stdout.write(format_info(read_info(args.bag_path)))
+    info = read_info(args.bag_path)
+    sys.stdout.write(format_topic_names(info) if args.topic_name else format_info(info))
     return 0
 
 
 def cmd_bag_play(args: argparse.Namespace) -> int:
     """Replay a bag with its recorded timing."""
     from ros2_lite.bag import read_info
-    from ros2_lite.bag_ros import play
+    from ros2_lite.bag_ros import parse_remaps, play
     from ros2_lite.session import Session
 
     read_info(args.bag_path)  # a missing or broken bag fails before ROS starts
+    remaps = parse_remaps(args.remap)
     with Session('rosbag2_player', hidden=False, enable_rosout=True) as session:
         play(args.bag_path, rate=args.rate, loop=args.loop, topics=args.topics,
              start_offset=args.start_offset, delay=args.delay, clock_hz=args.clock,
              wait_for_subscribers=args.wait_for_subscribers, node=session.node,
-             should_stop=lambda: session.stop_requested)
+             should_stop=lambda: session.stop_requested, regex=args.regex,
+             exclude_regex=args.exclude_regex, exclude_topics=args.exclude_topics,
+             remap=remaps, start_paused=args.start_paused, spin=session.spin_once,
+             controls=True, keyboard=not args.disable_keyboard_controls)
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The whole command tree (the rclpy-using modules load lazily per verb)."""
-    from ros2_lite import graph, topic
+    from ros2_lite import graph, param, topic
 
     parser = _Parser(prog='ros2', description=DESCRIPTION)
     commands = parser.add_subparsers(
         title='Commands', metavar='<command>', dest='command', parser_class=_Parser)
     topic.register(commands)
     graph.register(commands)
+    param.register(commands)
     _register_interface(commands)
     _register_bag(commands)
     parser.epilog = "Call 'ros2 <command> -h' for more detailed usage."

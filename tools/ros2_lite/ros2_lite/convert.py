@@ -16,7 +16,6 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-import numpy as np
 import yaml
 from rosidl_parser import definition as rosidl
 
@@ -37,31 +36,86 @@ def is_message(value: object) -> bool:
     return hasattr(type(value), 'SLOT_TYPES') and hasattr(value, 'get_fields_and_field_types')
 
 
-def message_to_dict(msg: Any, truncate_length: int | None = None) -> dict[str, Any]:
-    """Convert a message to nested dicts/lists of plain Python values, in field order."""
+def message_to_dict(msg: Any, truncate_length: int | None = None, no_arr: bool = False,
+                    no_str: bool = False) -> dict[str, Any]:
+    """Convert a message to nested dicts/lists of plain Python values, in field order.
+
+    no_arr/no_str (echo --no-arr/--no-str) put a '<sequence type: ...>' or
+    '<string length: <N>>' placeholder where an array field or a string would be.
+    """
     return {
-        name: _plain(getattr(msg, name), truncate_length)
-        for name in msg.get_fields_and_field_types()
+        name: _plain(getattr(msg, name), truncate_length, no_arr, no_str, slot_type)
+        for name, slot_type in zip(msg.get_fields_and_field_types(), type(msg).SLOT_TYPES,
+                                   strict=True)
     }
 
 
-def _plain(value: Any, truncate_length: int | None) -> Any:
+def _slot_type_name(slot_type: Any) -> str:
+    if isinstance(slot_type, rosidl.BasicType):
+        return slot_type.typename
+    if isinstance(slot_type, rosidl.AbstractWString):
+        return 'wstring'
+    if isinstance(slot_type, rosidl.AbstractString):
+        return 'string'
+    if isinstance(slot_type, rosidl.NamespacedType):
+        return '/'.join(slot_type.namespaced_name())
+    return 'unknown'
+
+
+def array_placeholder(value: Any, slot_type: Any) -> str:
+    """What --no-arr prints instead of an array field (the real tool's wording)."""
+    item = _slot_type_name(slot_type.value_type)
+    if isinstance(slot_type, rosidl.Array):
+        return f'<array type: {item}[{slot_type.size}]>'
+    if isinstance(slot_type, rosidl.BoundedSequence):
+        return f'<sequence type: {item}[{slot_type.maximum_size}], length: {len(value)}>'
+    return f'<sequence type: {item}, length: {len(value)}>'
+
+
+def _numpy() -> Any:
+    """numpy if something imported it (generated classes with fixed arrays do), else None.
+
+    Only then can a value be a numpy array or scalar; not importing numpy ourselves saves
+    every CLI call its import time.
+    """
+    return sys.modules.get('numpy')
+
+
+def _is_array(value: Any) -> bool:
+    if isinstance(value, (list, tuple, array.array)):
+        return True
+    np = _numpy()
+    return np is not None and isinstance(value, np.ndarray)
+
+
+def _numpy_scalar(value: Any) -> bool:
+    np = _numpy()
+    return np is not None and isinstance(value, np.generic)
+
+
+def _plain(value: Any, truncate_length: int | None, no_arr: bool = False,
+           no_str: bool = False, slot_type: Any = None) -> Any:
     if is_message(value):
-        return message_to_dict(value, truncate_length)
+        return message_to_dict(value, truncate_length, no_arr, no_str)
+    if no_arr and isinstance(slot_type, rosidl.AbstractNestedType) and (
+            _is_array(value) or isinstance(value, bytes)):
+        return array_placeholder(value, slot_type)
     if isinstance(value, bytes):  # a single `byte`/`octet` value
         return value[0] if len(value) == 1 else list(value)
     if isinstance(value, str):
+        if no_str:
+            return f'<string length: <{len(value)}>>'
         if truncate_length is not None and len(value) > truncate_length:
             return value[:truncate_length] + '...'
         return value
-    if isinstance(value, (list, tuple, array.array, np.ndarray)):
+    if _is_array(value):
         items = list(value)
         cut = truncate_length is not None and len(items) > truncate_length
         if cut:
             items = items[:truncate_length]
-        plain = [_plain(item, truncate_length) for item in items]
+        plain = [_plain(item, truncate_length, no_arr, no_str) for item in items]
         return [*plain, '...'] if cut else plain
-    if isinstance(value, np.generic):
+    if _numpy_scalar(value):
         return value.item()
     return value
 
@@ -73,9 +127,52 @@ def to_yaml(data: Any) -> str:
     )
 
 
-def message_to_yaml(msg: Any, truncate_length: int | None = DEFAULT_TRUNCATE_LENGTH) -> str:
+def message_to_yaml(msg: Any, truncate_length: int | None = DEFAULT_TRUNCATE_LENGTH,
+                    no_arr: bool = False, no_str: bool = False) -> str:
     """YAML text of one message (no '---' separator)."""
-    return to_yaml(message_to_dict(msg, truncate_length))
+    return to_yaml(message_to_dict(msg, truncate_length, no_arr, no_str))
+
+
+def message_to_csv(msg: Any, truncate_length: int | None = DEFAULT_TRUNCATE_LENGTH,
+                   no_arr: bool = False, no_str: bool = False) -> str:
+    """One line for `echo --csv`: every leaf value in field order, nested ones flattened.
+
+    Same shape as the real tool: arrays expand to their items, booleans print as
+    True/False, a cut array or string ends in '...'; byte values print as integers.
+    """
+    return ','.join(
+        _csv_value(getattr(msg, name), slot_type, truncate_length, no_arr, no_str)
+        for name, slot_type in zip(msg.get_fields_and_field_types(), type(msg).SLOT_TYPES,
+                                   strict=True)
+    )
+
+
+def _csv_value(value: Any, slot_type: Any, truncate_length: int | None, no_arr: bool,
+               no_str: bool) -> str:
+    if is_message(value):
+        return message_to_csv(value, truncate_length, no_arr, no_str)
+    if isinstance(value, bytes) and len(value) == 1 and not isinstance(
+            slot_type, rosidl.AbstractNestedType):
+        return str(value[0])
+    if _is_array(value) or isinstance(value, bytes):
+        if no_arr and isinstance(slot_type, rosidl.AbstractNestedType):
+            return array_placeholder(value, slot_type)
+        parts = []
+        for i, item in enumerate(value):
+            if truncate_length is not None and i >= truncate_length:
+                parts.append('...')
+                break
+            parts.append(_csv_value(item, None, truncate_length, no_arr, no_str))
+        return ','.join(parts)
+    if isinstance(value, str):
+        if no_str:
+            return f'<string length: <{len(value)}>>'
+        if truncate_length is not None and len(value) > truncate_length:
+            return value[:truncate_length] + '...'
+        return value
+    if _numpy_scalar(value):
+        return str(value.item())
+    return str(value)
 
 
 def value_to_text(value: Any, truncate_length: int | None = DEFAULT_TRUNCATE_LENGTH) -> str:

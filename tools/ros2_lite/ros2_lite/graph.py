@@ -1,14 +1,16 @@
-"""`ros2 node list`, `ros2 service list|call`: thin rclpy wiring."""
+"""`ros2 node list|info`, `ros2 service list|call`: thin rclpy wiring."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 from ros2_lite.convert import message_from_values, parse_yaml_values
 from ros2_lite.errors import CliError
-from ros2_lite.session import Session, expand_name, is_hidden
+from ros2_lite.session import GRAPH_QUIET, Session, expand_name, is_hidden
 from ros2_lite.topic import add_spin_time
 from ros2_lite.typenames import load_interface
 
@@ -22,6 +24,13 @@ def register(subparsers: Any) -> None:
     p.add_argument('-c', '--count-nodes', action='store_true', help='Only display the count')
     add_spin_time(p)
     p.set_defaults(func=cmd_node_list)
+
+    p = verbs.add_parser('info', help='Output information about a node')
+    p.add_argument('node_name', help='Node name to request information')
+    p.add_argument('--include-hidden', action='store_true',
+                   help='Display hidden topics, services, and actions as well')
+    add_spin_time(p)
+    p.set_defaults(func=cmd_node_info)
 
     service = subparsers.add_parser('service', help='Various service related sub-commands')
     verbs = service.add_subparsers(title='Commands', metavar='<command>', dest='verb')
@@ -60,6 +69,74 @@ def cmd_node_list(args: argparse.Namespace) -> int:
         for name in names:
             print(name)
     return 0
+
+
+def split_node_name(name: str) -> tuple[str, str]:
+    """('/ns/sub', 'node') of a node name given with or without the leading '/'."""
+    full = name.strip()
+    if not full or full == '/':
+        raise CliError('empty node name')
+    full = full if full.startswith('/') else f'/{full}'
+    namespace, _, base = full.rpartition('/')
+    return namespace or '/', base
+
+
+def full_node_name(name: str) -> str:
+    """'/ns/node' form of a node name, the key the graph and parameter files use."""
+    namespace, base = split_node_name(name)
+    return f"{namespace.rstrip('/')}/{base}"
+
+
+def _print_names_and_types(entries: list[tuple[str, list[str]]]) -> None:
+    # An empty section is one empty line, as in the real tool.
+    print('\n'.join(f"    {name}: {', '.join(types)}" for name, types in entries))
+
+
+def cmd_node_info(args: argparse.Namespace) -> int:
+    """Endpoints of one node, in the real tool's sections."""
+    from rclpy.action import (
+        get_action_client_names_and_types_by_node,
+        get_action_server_names_and_types_by_node,
+    )
+
+    full = full_node_name(args.node_name)
+    namespace, base = split_node_name(full)
+    with Session() as session:
+        # The node's name arrives before its endpoints: wait for both.
+        session.wait_for_graph(args.spin_time, names=[full], settle=GRAPH_QUIET)
+        count = _node_names_with_duplicates(session).count(full)
+        if not count:
+            raise CliError(f"Unable to find node '{args.node_name}'")
+        if count > 1:
+            print(f'There are {count} nodes in the graph with the exact name "{full}". '
+                  'You are seeing information about only one of them.', file=sys.stderr)
+        node = session.node
+
+        def section(title: str, query: Callable[[], list[tuple[str, list[str]]]]) -> None:
+            entries = sorted((name, list(types)) for name, types in query()
+                             if args.include_hidden or not is_hidden(name))
+            print(f'  {title}:')
+            _print_names_and_types(entries)
+
+        print(full)
+        section('Subscribers',
+                lambda: node.get_subscriber_names_and_types_by_node(base, namespace))
+        section('Publishers',
+                lambda: node.get_publisher_names_and_types_by_node(base, namespace))
+        section('Service Servers',
+                lambda: node.get_service_names_and_types_by_node(base, namespace))
+        section('Service Clients',
+                lambda: node.get_client_names_and_types_by_node(base, namespace))
+        section('Action Servers',
+                lambda: get_action_server_names_and_types_by_node(node, base, namespace))
+        section('Action Clients',
+                lambda: get_action_client_names_and_types_by_node(node, base, namespace))
+    return 0
+
+
+def _node_names_with_duplicates(session: Session) -> list[str]:
+    return [f"{namespace.rstrip('/')}/{name}"
+            for name, namespace in session.node.get_node_names_and_namespaces()]
 
 
 def cmd_service_list(args: argparse.Namespace) -> int:

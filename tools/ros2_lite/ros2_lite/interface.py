@@ -1,4 +1,6 @@
-"""`ros2 interface show`: the installed .msg/.srv text, nested types expanded with tabs.
+"""`ros2 interface show|list|package|packages`: installed interfaces, from the ament index.
+
+`show` prints the installed .msg/.srv text, nested types expanded with tabs.
 
 Like the real tool: top-level lines are printed as written (comments, blank lines);
 every field whose type is another message is followed by that message's fields, one tab
@@ -11,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+from ament_index_python import get_resource, get_resources
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
 from ros2_lite.errors import CliError
@@ -109,3 +112,35 @@ def show_lines(
 def show_text(name: str, show_comments: bool = True, show_nested_comments: bool = False) -> str:
     """Whole text of `ros2 interface show` with a trailing newline."""
     return ''.join(f'{line}\n' for line in show_lines(name, show_comments, show_nested_comments))
+
+
+def package_interfaces(package: str) -> list[str]:
+    """Sorted 'msg/Type', 'srv/Type', 'action/Type' names a package registered."""
+    try:
+        listing, _prefix = get_resource('rosidl_interfaces', package)
+    except LookupError:
+        raise CliError(f"Unknown package '{package}'") from None
+    names = set()
+    for entry in listing.split():
+        folder, _, file_name = entry.partition('/')
+        stem, dot, _ext = file_name.rpartition('.')
+        if folder in KINDS and dot and stem:
+            names.add(f'{folder}/{stem}')
+    return sorted(names)
+
+
+def interface_packages() -> list[str]:
+    """Packages that registered interfaces (venv and sourced workspaces), sorted."""
+    return sorted(get_resources('rosidl_interfaces'))
+
+
+def list_text(kinds: tuple[str, ...] = KINDS) -> str:
+    """`ros2 interface list`: 'Messages:', 'Services:', 'Actions:' with indented names."""
+    titles = {'msg': 'Messages:', 'srv': 'Services:', 'action': 'Actions:'}
+    by_package = {pkg: package_interfaces(pkg) for pkg in interface_packages()}
+    lines = []
+    for kind in kinds:
+        lines.append(titles[kind])
+        for pkg, names in by_package.items():
+            lines.extend(f'    {pkg}/{name}' for name in names if name.startswith(f'{kind}/'))
+    return ''.join(f'{line}\n' for line in lines)

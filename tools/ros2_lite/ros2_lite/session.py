@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import rclpy
@@ -29,12 +29,23 @@ from rclpy.signals import SignalHandlerOptions
 
 from ros2_lite.errors import CliError
 
+PROGRAM = 'ros2'  # argv[0] handed to rcl
 SPIN_STEP = 0.1  # seconds; bounds the reaction time to Ctrl-C
 DEFAULT_SPIN_TIME = 1.0  # discovery wait of graph queries (real tool: --spin-time)
 # Without the real tool's daemon every query starts with an empty graph; Fast DDS sometimes
 # needs up to one participant re-announcement (3 s) to see a peer, so an empty graph is
 # given until this long before it is believed.
 EMPTY_GRAPH_PATIENCE = 3.0
+# Peers and their endpoints arrive one by one (slowly on a loaded machine): a listing is
+# taken once nothing changed for this long, so it is not cut off after the first peer.
+GRAPH_QUIET = 0.5
+# A name asked for that is still missing after the other peers' graph stayed unchanged this
+# long is taken as absent (longer than GRAPH_QUIET: a miss costs an error, not a short list).
+MISSING_QUIET = 1.5
+# Extra time a changing graph may take beyond max(spin time, EMPTY_GRAPH_PATIENCE).
+GRAPH_EXTRA = 2.0
+
+GraphSignature = tuple[tuple[Any, ...], ...]
 
 
 class Session:
@@ -51,13 +62,16 @@ class Session:
         self.stop_requested = False
         self._signals = 0
         self.context = Context()
+        # Explicit args: rcl would otherwise read sys.argv and take any 'a:=b' of the
+        # command line (a `bag play --remap` rule, a YAML value) as a global remap rule.
+        args = [PROGRAM]
         if handle_signals:
-            rclpy.init(context=self.context, domain_id=domain_id,
+            rclpy.init(args=args, context=self.context, domain_id=domain_id,
                        signal_handler_options=SignalHandlerOptions.NO)
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, self._on_signal)
         else:
-            self.context.init(domain_id=domain_id)
+            self.context.init(args, domain_id=domain_id)
         name = node_name or f'_ros2cli_{os.getpid()}'
         overrides = [] if not hidden else [
             Parameter('start_type_description_service', value=False)]
@@ -98,15 +112,72 @@ class Session:
             self.spin_once(SPIN_STEP if end is None else end - time.monotonic())
         return done()
 
-    def wait_for_graph(self, spin_time: float) -> None:
-        """Discovery wait of list/info queries: spin_time, longer while no peer is visible."""
-        self.spin_for(spin_time)
+    def graph_signature(self) -> GraphSignature:
+        """Everything a listing shows (nodes, topics, services with types) as one value."""
+        node = self.node
+        return (
+            tuple(sorted(node.get_node_names_and_namespaces())),
+            tuple(sorted((n, tuple(t)) for n, t in node.get_topic_names_and_types())),
+            tuple(sorted((n, tuple(t)) for n, t in node.get_service_names_and_types())),
+        )
+
+    def visible_names(self) -> set[str]:
+        """Fully qualified node, topic and service names currently on the graph."""
+        node = self.node
+        names = {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()}
+        names.update(n for n, _ in node.get_topic_names_and_types())
+        names.update(n for n, _ in node.get_service_names_and_types())
+        return names
+
+    def wait_for_graph(self, spin_time: float = DEFAULT_SPIN_TIME,
+                       names: Iterable[str] = (), settle: float = 0.0,
+                       deadline: float | None = None) -> bool:
+        """Discovery wait of graph queries (no daemon keeps a warm graph for us).
+
+        names given (nodes, topics or services, fully qualified): return as soon as all of
+        them are visible and, with settle > 0, the graph then stayed unchanged for settle
+        seconds (a node's endpoints arrive after its name). Names are given up on once
+        other nodes are visible and the graph stayed unchanged for MISSING_QUIET seconds
+        (at least spin_time in all), or after deadline (default max(spin_time,
+        EMPTY_GRAPH_PATIENCE)) seconds.
+        No names: spin at least spin_time, then until other nodes are visible and the graph
+        stayed unchanged for GRAPH_QUIET seconds; an empty graph is believed after
+        EMPTY_GRAPH_PATIENCE. A graph that keeps changing gets GRAPH_EXTRA seconds more
+        than the deadline. Returns whether the names (without names: other nodes) are seen.
+        """
+        wanted = set(names)
+        start = time.monotonic()
+        base = deadline if deadline is not None else max(spin_time, EMPTY_GRAPH_PATIENCE)
+        hard_limit = start + base + GRAPH_EXTRA
         own = (self.node.get_name(), self.node.get_namespace())
-
-        def peers_visible() -> bool:
-            return any(n != own for n in self.node.get_node_names_and_namespaces())
-
-        self.spin_until(peers_visible, max(0.0, EMPTY_GRAPH_PATIENCE - spin_time))
+        last: GraphSignature | None = None
+        changed = start
+        while not self.stop_requested:
+            now = time.monotonic()
+            signature = self.graph_signature()
+            if signature != last:
+                last, changed = signature, now
+            quiet_for = now - changed
+            if wanted:
+                present = wanted <= self.visible_names()
+                if present and quiet_for >= settle:
+                    return True
+                peers = any(n != own for n in signature[0])
+                if not present and (now - start >= base or (
+                        peers and quiet_for >= MISSING_QUIET and now - start >= spin_time)):
+                    return False
+            else:
+                peers = any(n != own for n in signature[0])
+                if now - start >= spin_time and (
+                        (peers and quiet_for >= GRAPH_QUIET)
+                        or (not peers and now - start >= base)):
+                    return peers
+            if now >= hard_limit:
+                break
+            self.spin_once(min(SPIN_STEP, hard_limit - now))
+        if wanted:
+            return wanted <= self.visible_names()
+        return any(n != own for n in self.node.get_node_names_and_namespaces())
 
     def close(self) -> None:
         """Destroy the node and shut the context down (safe to call twice)."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 from rclpy.duration import Duration
@@ -13,7 +14,9 @@ from rclpy.qos import qos_profile_sensor_data
 from ros2_lite.convert import (
     DEFAULT_TRUNCATE_LENGTH,
     get_field,
+    is_message,
     message_from_values,
+    message_to_csv,
     message_to_yaml,
     parse_yaml_values,
     value_to_text,
@@ -23,6 +26,7 @@ from ros2_lite.hz import HzWindow
 from ros2_lite.session import (
     DEFAULT_SPIN_TIME,
     EMPTY_GRAPH_PATIENCE,
+    GRAPH_QUIET,
     Session,
     adapt_to_publishers,
     add_qos_arguments,
@@ -39,8 +43,9 @@ UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # what rmw reports before a peer's node in
 def add_spin_time(parser: argparse.ArgumentParser) -> None:
     """--spin-time: how long graph queries wait for discovery (no daemon here)."""
     parser.add_argument('--spin-time', type=float, default=DEFAULT_SPIN_TIME,
-                        help=f'seconds to wait for discovery (default: {DEFAULT_SPIN_TIME}; '
-                             f'up to {EMPTY_GRAPH_PATIENCE:g} s while no other node is seen)')
+                        help=f'seconds to wait at least for discovery (default: '
+                             f'{DEFAULT_SPIN_TIME}); longer while the graph still changes, '
+                             f'up to {EMPTY_GRAPH_PATIENCE:g} s while no other node is seen')
 
 
 def register(subparsers: Any) -> None:
@@ -60,15 +65,25 @@ def register(subparsers: Any) -> None:
     p.add_argument('message_type', nargs='?', help="Type of the ROS message (e.g. "
                    "'std_msgs/msg/String'); default: the type on the graph")
     add_qos_arguments(p, 'sensor_data')
+    p.add_argument('--csv', action='store_true',
+                   help='Output all recursive fields separated by commas (e.g. for plotting)')
     p.add_argument('--once', action='store_true', help='Print the first message and exit')
     p.add_argument('--field', help="Echo a selected field of a message, e.g. 'header.stamp'")
     p.add_argument('-l', '--truncate-length', type=int, default=DEFAULT_TRUNCATE_LENGTH,
                    help='length to truncate arrays and strings to (default: %(default)s)')
     p.add_argument('-f', '--full-length', action='store_true',
                    help='output all elements of arrays and strings')
+    p.add_argument('--no-arr', action='store_true', help="Don't print array fields of messages")
+    p.add_argument('--no-str', action='store_true',
+                   help="Don't print string fields of messages")
     p.add_argument('--raw', action='store_true', help='Echo the raw binary representation')
-    p.add_argument('--timeout', type=float, default=None,
-                   help='stop after this many seconds; exit status 1 if no message arrived')
+    p.add_argument('--filter', dest='filter_expr', default=None,
+                   help='Python expression to filter messages that are printed. Expression '
+                        'can use Python builtins as well as m (the message, or the --field '
+                        "value), e.g. 'm.attempt > 2'")
+    p.add_argument('--timeout', type=float, default=None, metavar='N',
+                   help='Stop waiting for messages after N seconds (exit status 0, like the '
+                        'real tool)')
     add_spin_time(p)
     p.set_defaults(func=cmd_echo)
 
@@ -78,6 +93,11 @@ def register(subparsers: Any) -> None:
                    help='also print node name, type hash, GID and QoS of every endpoint')
     add_spin_time(p)
     p.set_defaults(func=cmd_info)
+
+    p = verbs.add_parser('type', help='Print a topic\'s type')
+    p.add_argument('topic_name', help="Name of the ROS topic to get type (e.g. '/chatter')")
+    add_spin_time(p)
+    p.set_defaults(func=cmd_type)
 
     p = verbs.add_parser('hz', help='Print the average receiving rate to screen')
     p.add_argument('topic_name')
@@ -166,10 +186,46 @@ def _subscription_qos(session: Session, topic: str, args: argparse.Namespace) ->
     return adapt_to_publishers(session.node, topic, profile, warn=_warn)
 
 
+def compile_filter(expr: str | None) -> Callable[[Any], bool] | None:
+    """--filter: a Python expression over m, compiled once so a typo fails before any wait."""
+    if not expr:
+        return None
+    try:
+        code = compile(expr, '<--filter>', 'eval')
+    except SyntaxError as exc:
+        raise CliError(f"invalid --filter expression '{expr}': {exc.msg}") from None
+
+    def accept(m: Any) -> bool:
+        try:
+            return bool(eval(code, {}, {'m': m}))  # noqa: S307 - the user's own expression
+        except Exception as exc:  # noqa: BLE001 - any error of the user's expression
+            raise CliError(f"--filter expression '{expr}' failed: "
+                           f'{type(exc).__name__}: {exc}') from None
+
+    return accept
+
+
+def format_echo(value: Any, args: argparse.Namespace, truncate: int | None) -> str:
+    """One echoed message (or --field value) as the real tool prints it, '---' included."""
+    if args.raw:
+        return f'{value!r}\n---\n'
+    if args.csv and is_message(value):
+        return message_to_csv(value, truncate, no_arr=args.no_arr, no_str=args.no_str) + '\n'
+    if is_message(value):
+        return message_to_yaml(value, truncate, no_arr=args.no_arr,
+                               no_str=args.no_str) + '---\n'
+    return value_to_text(value, truncate) + '---\n'
+
+
 def cmd_echo(args: argparse.Namespace) -> int:
-    """Print each message as YAML followed by '---'."""
+    """Print each message as YAML followed by '---' (or as one CSV line with --csv)."""
     topic = expand_name(args.topic_name)
     truncate = None if args.full_length else args.truncate_length
+    if args.timeout is not None and not args.timeout > 0:
+        raise CliError('--timeout must be > 0')
+    if args.raw and args.field:
+        raise CliError('--raw and --field cannot be combined')
+    accept = compile_filter(args.filter_expr)
     received = 0
     with Session() as session:
         msg_class = _resolve_type(session, topic, args.message_type, args.spin_time,
@@ -182,14 +238,11 @@ def cmd_echo(args: argparse.Namespace) -> int:
             nonlocal received
             if args.once and received:
                 return
+            value = get_field(msg, args.field) if args.field else msg
+            if accept is not None and not accept(value):
+                return
             received += 1
-            if args.raw:
-                text = f'{msg!r}\n'
-            elif args.field:
-                text = value_to_text(get_field(msg, args.field), truncate)
-            else:
-                text = message_to_yaml(msg, truncate)
-            sys.stdout.write(text + '---\n')
+            sys.stdout.write(format_echo(value, args, truncate))
             sys.stdout.flush()
             if args.once:
                 session.stop_requested = True
@@ -197,10 +250,21 @@ def cmd_echo(args: argparse.Namespace) -> int:
         if args.field:  # validate the path before waiting for traffic
             get_field(msg_class(), args.field)
         session.node.create_subscription(msg_class, topic, on_message, qos, raw=args.raw)
-        got = session.spin_until(lambda: args.once and received > 0, args.timeout)
-        if args.timeout is not None and not received and not got:
-            if not session.stop_requested:
-                raise CliError(f"timed out: no message on '{topic}' within {args.timeout:g}s")
+        # Like the real tool, running into --timeout is a normal end (exit status 0).
+        session.spin_until(lambda: args.once and received > 0, args.timeout)
+    return 0
+
+
+def cmd_type(args: argparse.Namespace) -> int:
+    """Print the type(s) of a topic, one a line."""
+    topic = expand_name(args.topic_name)
+    with Session() as session:
+        session.wait_for_graph(args.spin_time, names=[topic])
+        types = topic_types(session.node, topic)
+    if not types:
+        raise CliError(f"Unknown topic '{topic}'")
+    for name in types:
+        print(name)
     return 0
 
 
@@ -209,9 +273,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     topic = expand_name(args.topic_name)
     with Session() as session:
         node = session.node
-        session.spin_for(args.spin_time)
-        session.spin_until(lambda: bool(topic_types(node, topic)),
-                           max(0.0, EMPTY_GRAPH_PATIENCE - args.spin_time))
+        # Wait for the topic, then for its endpoints (several peers) to stop changing.
+        session.wait_for_graph(args.spin_time, names=[topic], settle=GRAPH_QUIET)
         if args.verbose:  # node names arrive a little after the endpoints
             session.spin_until(lambda: not any(
                 i.node_name == UNKNOWN_NODE for i in node.get_publishers_info_by_topic(topic)

@@ -174,6 +174,12 @@ def parse_echo() -> Callable[[str], list[Any]]:
 
 
 @pytest.fixture(scope='session')
+def declared_params() -> dict[str, Any]:
+    """fleet_helper.PARAMS: what `fleet_helper.py --params` declares."""
+    return dict(fleet.PARAMS)
+
+
+@pytest.fixture(scope='session')
 def expected_request() -> Callable[[int], dict]:
     """fleet_helper.expected_request: fields of the i-th published HelpRequest."""
     return fleet.expected_request

@@ -3,6 +3,8 @@
 Publishes help requests (reliable) and chatter, latches one robot state (transient
 local), serves std_srvs SetBool/Trigger, and prints every received Conflict or
 HelpRequest as one JSON line on stdout, so tests can check what the CLI sent.
+With --params it also declares the parameters of PARAMS; 'mode' rejects anything but
+'auto'/'manual' and 'capacity' is limited to 0..10, so both failure paths of a set exist.
 The content of request number i is a pure function of i (see expected_request).
 """
 
@@ -13,17 +15,30 @@ import json
 import sys
 
 import rclpy
-from help_msgs.msg import Conflict, GridCell, HelpRequest, RobotState
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from help_msgs.msg import Conflict, GridCell, HelpRequest, RobotState
+
 REQUESTS = '/help/requests'
 CHATTER = '/chatter'
 STATE = '/robot1/state'
 CONFLICTS = '/robot1/conflicts'
+PARAMS = {
+    'robot_name': 'robot1',
+    'capacity': 3,
+    'max_speed': 1.5,
+    'enabled': True,
+    'mode': 'auto',
+    'zones': ['dock', 'aisle 3'],
+    'limits.lift_height': 2.5,
+    'limits.payload_kg': 800,
+}
+MODES = ('auto', 'manual')
 
 
 def expected_request(i: int) -> dict:
@@ -67,7 +82,7 @@ class FakeFleet(Node):
     """Publishers, a latched state, services and listeners used by the tests."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        super().__init__('fake_fleet')
+        super().__init__(args.name)
         self.count = 0
         self.limit = args.count
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -90,6 +105,25 @@ class FakeFleet(Node):
             self.create_subscription(HelpRequest, REQUESTS, self.on_request, reliable)
         self.create_service(SetBool, '/set_flag', self.on_set_flag)
         self.create_service(Trigger, '/trigger', self.on_trigger)
+        if args.params:
+            self.declare_params()
+
+    def declare_params(self) -> None:
+        """The PARAMS, with a range on 'capacity' and a check callback for 'mode'."""
+        for name, value in PARAMS.items():
+            descriptor = ParameterDescriptor()
+            if name == 'capacity':
+                descriptor.description = 'pallets the robot can carry'
+                descriptor.integer_range = [IntegerRange(from_value=0, to_value=10, step=1)]
+            self.declare_parameter(name, value, descriptor)
+        self.add_on_set_parameters_callback(self.check_params)
+
+    def check_params(self, params: list) -> SetParametersResult:
+        for param in params:
+            if param.name == 'mode' and param.value not in MODES:
+                return SetParametersResult(
+                    successful=False, reason=f"mode must be one of {', '.join(MODES)}")
+        return SetParametersResult(successful=True)
 
     def publish_request(self) -> None:
         if self.limit and self.count >= self.limit:
@@ -128,6 +162,8 @@ def main() -> None:
     parser.add_argument('--rate', type=float, default=10.0, help='help requests per second')
     parser.add_argument('--count', type=int, default=0, help='stop after N requests (0: never)')
     parser.add_argument('--listen-requests', action='store_true')
+    parser.add_argument('--params', action='store_true', help='declare the PARAMS')
+    parser.add_argument('--name', default='fake_fleet', help='node name')
     args = parser.parse_args()
     rclpy.init()
     node = FakeFleet(args)

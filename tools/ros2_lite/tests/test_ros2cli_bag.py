@@ -13,6 +13,7 @@ import pytest
 from ros2_lite import bag
 
 REQUESTS = '/help/requests'
+HERE = Path(__file__).resolve().parent
 
 
 @pytest.fixture(scope='module')
@@ -114,10 +115,10 @@ def test_record_all_to_sqlite3_and_stop_with_sigterm(start, ros2, tmp_path) -> N
 def test_library_api_records_and_replays_in_process(ros_env, tmp_path) -> None:
     """What the trial runner does: record own topics in-process, then bag.play onto them."""
     import rclpy
-    from help_msgs.msg import HelpAck
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
+    from help_msgs.msg import HelpAck
     from ros2_lite.bag_ros import NodeRecorder
 
     context = Context()
@@ -164,3 +165,51 @@ def test_library_api_records_and_replays_in_process(ros_env, tmp_path) -> None:
         assert heard == list(range(8))
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def _write_bag(path: Path) -> None:
+    """4 requests on /old/requests (100 ms apart) and one conflict among them."""
+    from rclpy.serialization import serialize_message
+
+    from help_msgs.msg import Conflict, HelpRequest
+
+    start = 1_700_000_000 * 10**9
+    with bag.BagRecorder(path) as recorder:
+        recorder.add_topic('/old/requests', 'help_msgs/msg/HelpRequest')
+        recorder.add_topic('/robot1/conflicts', 'help_msgs/msg/Conflict')
+        for i in range(4):
+            msg = HelpRequest(request_id=f'replayed-{i}', attempt=i)
+            recorder.write('/old/requests', serialize_message(msg), start + i * 10**8)
+        recorder.write('/robot1/conflicts', serialize_message(Conflict(conflict_id='nope')),
+                       start + 5 * 10**7)
+
+
+def _replayed(listener) -> list[str]:
+    return [r['request_id'] for r in listener.records()
+            if str(r.get('request_id', '')).startswith('replayed-')]
+
+
+def test_play_paused_remapped_and_filtered(start, ros2, ros_env, tmp_path) -> None:
+    """--start-paused until the resume service, --remap and --exclude-topics in one replay."""
+    path = tmp_path / 'remap'
+    _write_bag(path)
+    listener = start('--no-publish', '--listen-requests', helper=True)
+    # Announcing often, the player's services are found at once by the service calls.
+    fast = dict(ros_env, FASTRTPS_DEFAULT_PROFILES_FILE=str(HERE / 'fastdds_fast_announce.xml'))
+    player = start('bag', 'play', str(path), '--start-paused', '--remap',
+                   'old/requests:=/help/requests', '--exclude-topics', '/robot1/conflicts',
+                   '--disable-keyboard-controls', env=fast)
+    assert player.wait_for(lambda _l: 'Paused' in player.stderr, 20), player.stderr
+    assert 'deprecated' not in player.stderr  # the rule is play's own, not a global rcl remap
+    state = ros2('service', 'call', '/rosbag2_player/is_paused', 'std_srvs/srv/Trigger')
+    assert "success=True, message='paused'" in state.stdout, state.stderr
+    assert _replayed(listener) == []  # the whole bag (0.3 s) would be over by now
+    resumed = ros2('service', 'call', '/rosbag2_player/resume', 'std_srvs/srv/Empty')
+    assert resumed.returncode == 0, resumed.stderr
+    assert listener.wait_for(lambda _lines: len(_replayed(listener)) >= 4, 15)
+    assert player.proc.wait(15) == 0
+    assert 'Playback finished: 4 messages' in player.stderr
+    assert _replayed(listener) == [f'replayed-{i}' for i in range(4)]
+    # The conflict was due between the first two requests; excluded, it never came.
+    assert not any(r.get('topic') == '/robot1/conflicts' for r in listener.records())
+    listener.stop()

@@ -7,22 +7,24 @@ error paths through real `ros2` subprocesses.
 from __future__ import annotations
 
 import json
+import re
 from importlib.metadata import entry_points
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from help_msgs.msg import Conflict, GridCell, HelpAck, HelpOffer, HelpRequest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
+from help_msgs.msg import Conflict, GridCell, HelpAck, HelpOffer, HelpRequest
 from ros2_lite import bag
 from ros2_lite.convert import (
     fill_message,
     get_field,
     message_from_values,
+    message_to_csv,
     message_to_dict,
     message_to_yaml,
     parse_yaml_values,
@@ -30,6 +32,7 @@ from ros2_lite.convert import (
 from ros2_lite.errors import CliError
 from ros2_lite.hz import HzWindow
 from ros2_lite.interface import show_text
+from ros2_lite.param import flatten_parameters, nest_parameters
 from ros2_lite.typenames import load_interface, normalize_type_name
 
 # ----------------------------------------------------------------------------- convert
@@ -75,6 +78,44 @@ def test_truncation_of_long_strings_and_arrays() -> None:
     assert message_to_dict(image)['data'] == list(range(200))
     msg = HelpAck(reason='x' * 300)
     assert message_to_dict(msg, 10)['reason'] == 'x' * 10 + '...'
+
+
+def test_no_arr_and_no_str_put_placeholders_like_the_real_tool() -> None:
+    data = message_to_dict(_offer(), no_arr=True, no_str=True)
+    assert data['capabilities_used'] == '<sequence type: string, length: 1>'
+    assert data['plan'] == '<sequence type: help_msgs/msg/GridCell, length: 2>'
+    assert data['request_id'] == '<string length: <2>>'
+    assert data['header']['frame_id'] == '<string length: <3>>'
+    assert data['helper_cell'] == {'x': 1, 'y': 2} and data['tau_help'] == 7
+    info = message_to_dict(CameraInfo(), no_arr=True)
+    assert info['k'] == '<array type: double[9]>' and info['distortion_model'] == ''
+    only_str = message_to_dict(_offer(), no_str=True)
+    assert only_str['capabilities_used'] == ['<string length: <12>>']
+
+
+def test_csv_flattens_fields_in_order() -> None:
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Bool
+
+    state = JointState(name=['lift', 'turn'], position=[1.0, 2.5])
+    state.header.frame_id = 'base'
+    assert message_to_csv(state) == '0,0,base,lift,turn,1.0,2.5,,'
+    assert message_to_csv(Bool(data=True)) == 'True'
+    assert message_to_csv(GridCell(x=-1, y=4)) == '-1,4'
+    assert message_to_csv(Image(data=list(range(5))), truncate_length=3).endswith(
+        ',0,1,2,...')
+    short = message_to_csv(state, no_arr=True, no_str=True)
+    assert short == ('0,0,<string length: <4>>,<sequence type: string, length: 2>,'
+                     '<sequence type: double, length: 2>,<sequence type: double, length: 0>,'
+                     '<sequence type: double, length: 0>')
+
+
+def test_parameter_names_nest_and_flatten() -> None:
+    flat = {'a': 1, 'limits.lift': 2.5, 'limits.deep.x': 'y', 'zones': ['d']}
+    tree = nest_parameters(flat)
+    assert tree == {'a': 1, 'limits': {'deep': {'x': 'y'}, 'lift': 2.5}, 'zones': ['d']}
+    assert flatten_parameters(tree) == flat
+    assert nest_parameters({'a': 1, 'a.b': 2}) == {'a': 1, 'a.b': 2}  # no clash lost
 
 
 def test_fill_message_sets_nested_fields_and_lists() -> None:
@@ -242,10 +283,41 @@ def test_bag_info_text(tmp_path: Path) -> None:
     _write_requests(path, 'mcap')
     text = bag.format_info(bag.read_info(path))
     assert 'Storage id:        mcap\n' in text and 'Messages:          6\n' in text
-    assert 'Duration:          0.400s\n' in text
+    assert 'Duration:          0.400000000s\n' in text
     assert ('Topic information: Topic: /help/requests | Type: help_msgs/msg/HelpRequest | '
             'Count: 5 | Serialization Format: cdr\n') in text
     assert '                   Topic: /robot1/conflicts | Type: help_msgs/msg/Conflict' in text
+
+
+def test_bag_info_prints_nanoseconds(tmp_path: Path) -> None:
+    """Jazzy's bag info shows all nine fraction digits of durations and time points."""
+    path = tmp_path / 'ns'
+    start = 1_700_000_000 * 10**9 + 123_456_789
+    with bag.BagRecorder(path) as recorder:
+        recorder.add_topic('/a', 'help_msgs/msg/Conflict')
+        recorder.write('/a', serialize_message(Conflict()), start)
+        recorder.write('/a', serialize_message(Conflict()), start + 1_000_000_007)
+    text = bag.format_info(bag.read_info(path))
+    assert 'Duration:          1.000000007s\n' in text
+    assert re.search(r'Start: +\w{3} [ \d]\d 2023 \d\d:\d\d:\d\d\.123456789 '
+                     r'\(1700000000\.123456789\)\n', text), text
+    assert '.123456796 (1700000001.123456796)\n' in text  # End
+
+
+def test_play_topic_selection_and_remap_rules() -> None:
+    from ros2_lite.bag_ros import parse_remaps, select_topics
+
+    names = ['/a/requests', '/a/conflicts', '/b/requests', '/clock']
+    assert select_topics(names) == names
+    assert select_topics(names, topics=['a/requests'], regex='^/b/') == [
+        '/a/requests', '/b/requests']
+    assert select_topics(names, exclude_topics=['/clock'], exclude_regex='conflicts') == [
+        '/a/requests', '/b/requests']
+    assert parse_remaps(['a/requests:=/help/requests', '/x:=y']) == {
+        '/a/requests': '/help/requests', '/x': '/y'}
+    for bad in ('no_rule', ':=/x', 'node:/a:=/b'):
+        with pytest.raises(CliError):
+            parse_remaps([bad])
 
 
 def test_bag_recorder_errors(tmp_path: Path) -> None:
@@ -296,6 +368,8 @@ def test_help_lists_the_commands(ros2) -> None:
     ('bag', 'info', '/nonexistent/bag'),
     ('bag', 'play', '/nonexistent/bag'),
     ('topic', 'echo', '--qos-reliability', 'sometimes', '/x'),
+    ('topic', 'echo', '/x', '--filter', 'm.data =='),
+    ('param', 'load', '/x', '/nonexistent/params.yaml'),
 ])
 def test_bad_input_gives_one_line_error(ros2, args: tuple[str, ...]) -> None:
     result = ros2(*args, timeout=20)
@@ -313,11 +387,32 @@ def test_interface_show_cli(ros2) -> None:
     assert piped.returncode == 0 and piped.stdout == 'int32 x\nint32 y\n'
 
 
+def test_interface_list_and_package_cli(ros2) -> None:
+    listing = ros2('interface', 'list')
+    assert listing.returncode == 0, listing.stderr
+    lines = listing.stdout.splitlines()
+    assert lines[0] == 'Messages:' and 'Services:' in lines and 'Actions:' in lines
+    services = lines.index('Services:')
+    assert '    help_msgs/msg/HelpOffer' in lines[:services]
+    assert '    std_srvs/srv/SetBool' in lines[services:]
+    only = ros2('interface', 'list', '--only-srvs').stdout.splitlines()
+    assert only[0] == 'Services:' and 'Messages:' not in only
+    package = ros2('interface', 'package', 'help_msgs')
+    assert package.returncode == 0
+    names = package.stdout.splitlines()
+    assert 'help_msgs/msg/HelpRequest' in names and 'help_msgs/srv/PlanPath' in names
+    assert names == sorted(names) and len(names) == len(set(names))
+    unknown = ros2('interface', 'package', 'no_such_pkg')
+    assert unknown.returncode == 1 and "Unknown package 'no_such_pkg'" in unknown.stderr
+
+
 def test_bag_info_cli(ros2, tmp_path: Path) -> None:
     _write_requests(tmp_path / 'trial', 'sqlite3')
     result = ros2('bag', 'info', str(tmp_path / 'trial'))
     assert result.returncode == 0
     assert 'Storage id:        sqlite3' in result.stdout and 'Count: 5' in result.stdout
+    names = ros2('bag', 'info', '-t', str(tmp_path / 'trial'))
+    assert names.returncode == 0 and names.stdout == '/help/requests\n/robot1/conflicts\n'
     exists = ros2('bag', 'record', '-o', str(tmp_path / 'trial'), '/x')
     assert exists.returncode == 1 and 'already exists' in exists.stderr
 

@@ -129,3 +129,59 @@ def test_ctrl_c_while_waiting_exits_cleanly(start, fleet) -> None:
     assert echo.wait_for(lambda _lines: 'does not appear' in echo.stderr, 20), echo.stderr
     assert echo.stop(signal.SIGINT) == 0
     assert 'Traceback' not in echo.stderr
+
+
+def test_node_info_lists_endpoints_by_section(ros2, fleet) -> None:
+    result = ros2('node', 'info', 'fake_fleet')
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0] == '/fake_fleet'
+    sections = ['  Subscribers:', '  Publishers:', '  Service Servers:', '  Service Clients:',
+                '  Action Servers:', '  Action Clients:']
+    where = [lines.index(s) for s in sections]
+    assert where == sorted(where)
+    subscribers = lines[where[0] + 1:where[1]]
+    publishers = lines[where[1] + 1:where[2]]
+    servers = lines[where[2] + 1:where[3]]
+    assert '    /robot1/conflicts: help_msgs/msg/Conflict' in subscribers
+    assert '    /help/requests: help_msgs/msg/HelpRequest' in publishers
+    assert '    /chatter: std_msgs/msg/String' in publishers
+    assert '    /set_flag: std_srvs/srv/SetBool' in servers
+    assert '    /fake_fleet/get_parameters: rcl_interfaces/srv/GetParameters' in servers
+    assert lines[where[3] + 1] == ''  # an empty section is one empty line, as in Jazzy
+
+
+def test_topic_type(ros2, fleet) -> None:
+    result = ros2('topic', 'type', '/robot1/state')
+    assert (result.returncode, result.stdout) == (0, 'help_msgs/msg/RobotState\n')
+
+
+def test_echo_csv_filter_no_arr_no_str(ros2, fleet) -> None:
+    csv = ros2('topic', 'echo', '/help/requests', '--once', '--csv')
+    assert csv.returncode == 0, csv.stderr
+    line = csv.stdout.rstrip('\n')
+    assert '\n' not in line and '---' not in csv.stdout
+    sec, nanosec, frame_id = line.split(',')[:3]  # the header comes first, flattened
+    assert int(sec) > 0 and 0 <= int(nanosec) < 10**9 and frame_id == 'map'
+    assert ',req-' in line and ',lift pallets,navigate,' in line
+    # The filter sees what is printed: here the --field value.
+    cell = ros2('topic', 'echo', '/help/requests', '--once', '--csv', '--field',
+                'conflict_cell', '--filter', 'm.x % 2 == 1')
+    assert cell.returncode == 0, cell.stderr
+    x, y = (int(v) for v in cell.stdout.split(','))
+    assert x % 2 == 1 and 0 <= y < 10
+    short = ros2('topic', 'echo', '/help/requests', '--once', '--no-arr', '--no-str',
+                 '--filter', 'm.attempt % 3 == 1')
+    assert short.returncode == 0, short.stderr
+    assert "required_capabilities: '<sequence type: string, length: 2>'" in short.stdout
+    assert "request_id: '<string length: <" in short.stdout
+    assert 'conflict_cell:\n  x: ' in short.stdout and short.stdout.endswith('---\n')
+    attempt = int(re.search(r'^attempt: (\d+)$', short.stdout, re.M).group(1))
+    assert attempt % 3 == 1
+
+
+def test_echo_timeout_ends_normally(ros2, fleet) -> None:
+    began = time.monotonic()
+    result = ros2('topic', 'echo', '/chatter', '--timeout', '1', '--filter', 'False')
+    assert (result.returncode, result.stdout) == (0, ''), result.stderr
+    assert time.monotonic() - began < 10
