@@ -21,10 +21,16 @@
     max_resends: 5                # then the awardee counts as gone -> next-best offer
     max_attempts: 2               # broadcasts in all when no feasible offer arrives
     retry_delay: 2.0
+    step_period: 1.0              # s per plan step: a commitment's deadline is tau_help steps
+    commit_margin: 20.0           #   + this margin (s), pushed on while the helper progresses
+    max_reauctions: 3             # re-auctions after a lost/failed commitment, then give up
     horizon: 40                   # planning horizon H in steps
     encoding: auto                # auto | general | compact
     plan_time_limit: 20.0         # solver limit per call (s)
     planner_service: /planner/plan_path
     planner_timeout: 30.0         # s without an answer -> decline "planner did not answer"
     state_period: 1.0             # s between state re-publications (transient local)
-    event_log: ""                 # a file to append every protocol event to (JSON lines)
+    event_log: ""                 # a file to append every protocol event to (JSON lines);
+                                  # read-only after start
+# test_drop_confirmations / test_offer_delay / test_crash_after_offer: fault injection for
+# tests only, refused unless the process runs with WAREHOUSE_HELP_TEST_FAULTS=1 or --test-faults

@@ -1,6 +1,11 @@
 """The robot node's parameters: name -> (default, description). One table for the node, the
 fleet launcher and the docs. A default of ``None`` marks a string list that may be empty (ROS
 cannot infer the type of ``[]``; the node declares it as STRING_ARRAY).
+
+The ``test_*`` fault-injection parameters are accepted only when the process is started with
+the test flag (environment ``WAREHOUSE_HELP_TEST_FAULTS=1`` or the ``--test-faults`` argument);
+a non-default value without it refuses the start. They, and ``event_log`` (a file the process
+appends to), are read-only after start, so nobody on the domain can change them remotely.
 """
 
 from __future__ import annotations
@@ -29,6 +34,9 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "max_resends": (5, "re-sends before the awarded helper counts as gone"),
     "max_attempts": (2, "broadcasts of a request in all (retries after a failed round + 1)"),
     "retry_delay": (2.0, "seconds between a failed round and its retry"),
+    "step_period": (1.0, "seconds per plan step, for the deadline of a helper's commitment"),
+    "commit_margin": (20.0, "seconds a commitment may overrun tau_help steps before re-auction"),
+    "max_reauctions": (3, "re-auctions after lost or failed commitments before giving up"),
     "horizon": (40, "planning horizon H (steps)"),
     "encoding": ("auto", "MILP encoding: auto | general | compact"),
     "plan_time_limit": (20.0, "solver time limit per planner call (s)"),
@@ -45,5 +53,12 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 RESET_PARAMS = frozenset({"start_cell", "tasks", "capabilities", "robot_type", "map_file"})
 #: Changing one of these rebuilds the reasoning backend.
 REASONER_PARAMS = frozenset({"llm_backend", "model_path", "llm_n_ctx", "llm_threads"})
+#: Test-only fault injection: allowed only under the test flag, never changed after start.
+TEST_FAULT_PARAMS = frozenset({"test_drop_confirmations", "test_offer_delay",
+                               "test_crash_after_offer"})
+#: The environment variable (value "1") and the argument that allow fault injection.
+TEST_FAULTS_ENV = "WAREHOUSE_HELP_TEST_FAULTS"
+TEST_FAULTS_ARG = "--test-faults"
 #: Fixed after start.
-READ_ONLY_PARAMS = frozenset({"robot_id", "planner_service", "state_period"})
+READ_ONLY_PARAMS = frozenset({"robot_id", "planner_service", "state_period", "event_log"}
+                             | TEST_FAULT_PARAMS)

@@ -15,10 +15,17 @@ Exchange (paper Sec. III-A, made robust like a fleet dispatcher):
 4. COMMITTED ends the award (REJECT goes to every other offerer); REFUSED, or no answer after
    ``max_resends`` re-sends, moves the award to the next-best offer (CANCEL goes to the silent
    one so it cannot start late); no feasible offer left means a clear report and, optionally,
-   a retry with ``attempt + 1``.
+   a retry with ``attempt + 1``;
+5. a commitment has a deadline (``tau_help`` steps of ``step_period`` plus ``commit_margin``,
+   pushed on whenever the helper is seen making progress). Helper loss, the deadline or a
+   FAILED ack re-auction the request (next attempt, the lost helper excluded until it is seen
+   again); COMPLETED and FAILED are answered with CLOSE, and the helper re-sends them until
+   CLOSE arrives.
 
-Every message carries the request id and a per-helper sequence number, so duplicates and stale
-messages are recognised and ignored on both sides.
+Every message carries the request id, the attempt (offers) and a per-helper sequence number, so
+duplicates and stale messages are recognised and ignored on both sides; a sequence number is
+accepted only within ``SEQUENCE_WINDOW`` of the last one seen, so one forged huge number cannot
+make every later genuine message look stale.
 """
 
 from __future__ import annotations
@@ -35,6 +42,8 @@ from help_common.constants import AckResult, Decision
 from help_common.types import Offer
 
 Cell = tuple[int, int]
+#: A helper accepts a confirmation sequence only in (last, last + SEQUENCE_WINDOW].
+SEQUENCE_WINDOW = 64
 DistanceFn = Callable[[Cell, Cell], "float | int | None"]
 
 
@@ -88,7 +97,8 @@ def rank_offers(
     """
     chosen = parse_strategy(strategy)
     excluded = set(exclude)
-    feasible = [o for o in offers if o.can_help and o.helper_id not in excluded]
+    feasible = [o for o in offers if o.can_help and o.helper_id not in excluded
+                and o.tau_help >= 0 and o.tau_new >= 0]
     if chosen is Strategy.OPTIMAL:
         return sorted(feasible, key=lambda o: (o.cost, o.helper_id))
     if chosen is Strategy.CLOSEST:
@@ -153,16 +163,24 @@ class SessionConfig:
     max_resends: int = 5          # re-sends of an ACCEPT before the helper counts as gone
     max_attempts: int = 1         # broadcasts in all (1 = no retry after a failed round)
     retry_delay: float = 2.0      # pause before a retry broadcast
+    step_period: float = 1.0      # seconds per plan step (commitment deadline)
+    commit_margin: float = 20.0   # seconds added to a commitment's expected duration
+    max_reauctions: int = 3       # re-auctions after lost commitments before giving up
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "strategy", parse_strategy(self.strategy))
-        for name in ("bidding_window", "ack_timeout", "max_ack_wait", "retry_delay"):
+        for name in ("bidding_window", "ack_timeout", "max_ack_wait", "retry_delay",
+                     "step_period", "commit_margin"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.backoff < 1.0:
             raise ValueError(f"backoff must be >= 1, got {self.backoff!r}")
-        if self.max_resends < 0 or self.max_attempts < 1:
-            raise ValueError("max_resends must be >= 0 and max_attempts >= 1")
+        if self.max_resends < 0 or self.max_attempts < 1 or self.max_reauctions < 0:
+            raise ValueError("max_resends, max_reauctions must be >= 0 and max_attempts >= 1")
+
+    def commitment_seconds(self, tau_help: int) -> float:
+        """How long a commitment of ``tau_help`` steps may go without progress."""
+        return max(int(tau_help), 1) * self.step_period + self.commit_margin
 
 
 @dataclass(frozen=True)
@@ -224,6 +242,11 @@ class RequesterSession:
         self.awardee: str | None = None
         self.winner: str | None = None
         self.committed_at: float | None = None
+        self.commit_deadline = math.inf
+        self.excluded: set[str] = set()           # lost or failed helpers, not awarded again
+        self.lost: set[str] = set()               # helpers that left the graph
+        self.reauctions = 0
+        self._rounds = 1                          # broadcasts since the last (re-)auction
         self._resends = 0
         self._next_resend = math.inf
         self._retry_at = math.inf
@@ -236,12 +259,32 @@ class RequesterSession:
     @property
     def active(self) -> bool:
         """Whether the session still needs ticks (has something to wait for)."""
-        return self.phase in (Phase.COLLECTING, Phase.AWARDING, Phase.RETRY_WAIT)
+        return self.phase in (Phase.COLLECTING, Phase.AWARDING, Phase.RETRY_WAIT,
+                              Phase.COMMITTED)
+
+    @property
+    def blocking(self) -> bool:
+        """Whether the requester still waits for this request to be resolved."""
+        return self.phase not in (Phase.COMPLETED, Phase.CANCELLED)
 
     def update_expected(self, live_robots: Iterable[str], now: float) -> list[Action]:
-        """Refresh the set of live robots whose answers close the window early."""
-        self.expected = set(live_robots) - {self.requester_id}
+        """Refresh the set of live robots whose answers close the window early; a helper lost
+        earlier that is live again may be awarded again."""
+        live = set(live_robots) - {self.requester_id}
+        back = self.lost & live
+        self.lost -= back
+        self.excluded -= back
+        self.expected = live
         return self._maybe_close_early(now)
+
+    def on_progress(self, helper_id: str, now: float) -> list[Action]:
+        """The committed helper was seen moving along its plan: push its deadline on."""
+        if self.phase is not Phase.COMMITTED or helper_id != self.winner:
+            return []
+        offer = self.offers.get(helper_id)
+        self.commit_deadline = max(self.commit_deadline, now + self.config.commitment_seconds(
+            offer.tau_help if offer else 1))
+        return []
 
     def on_offer(self, offer: Offer, now: float) -> list[Action]:
         """An offer or decline arrived on the requester's inbox."""
@@ -250,6 +293,9 @@ class RequesterSession:
                                   other_request=offer.request_id)]
         if offer.helper_id == self.requester_id:
             return [self._ignored("offer from the requester itself", offer.helper_id)]
+        if offer.attempt != self.attempt:
+            return [self._ignored(f"offer for attempt {offer.attempt} (now {self.attempt})",
+                                  offer.helper_id)]
         if offer.helper_id in self.offers:
             return [self._ignored("duplicate offer", offer.helper_id)]
         offer = dataclasses.replace(offer, arrival=self._arrivals, received_at=now)
@@ -285,6 +331,11 @@ class RequesterSession:
         result = AckResult(result)
         if result is AckResult.RELEASED:
             return []
+        if sequence >= self._sequence.get(helper_id, 0):
+            return [self._ignored(f"{result.name} answering sequence {sequence}, never sent",
+                                  helper_id)]
+        if result in (AckResult.COMPLETED, AckResult.FAILED):
+            return self._on_final(helper_id, result, reason, now)
         if helper_id != self.awardee and helper_id != self.winner:
             if result is AckResult.COMMITTED:
                 # A helper we gave up on woke up: make sure it does not start late.
@@ -297,6 +348,8 @@ class RequesterSession:
             self.phase = Phase.COMMITTED
             self.winner = helper_id
             self.committed_at = now
+            self.commit_deadline = now + self.config.commitment_seconds(
+                self.offers[helper_id].tau_help)
             self._next_resend = math.inf
             actions: list[Action] = [SessionEvent(
                 "committed", f"{helper_id} committed to {self.request_id}",
@@ -307,16 +360,6 @@ class RequesterSession:
                 if other != helper_id and self.offers[other].can_help:
                     actions.append(self._reject(other, f"offer of {helper_id} was chosen"))
             return actions
-        if result is AckResult.COMPLETED:
-            if self.phase is Phase.COMPLETED:
-                return [self._ignored("duplicate COMPLETED", helper_id)]
-            if self.phase is Phase.AWARDING:      # the COMMITTED ack was lost
-                self.winner = helper_id
-                self.committed_at = now
-            self.phase = Phase.COMPLETED
-            self._next_resend = math.inf
-            return [SessionEvent("completed", f"{helper_id} completed the help task",
-                                 {"helper_id": helper_id, "latency": now - self.opened_at})]
         # REFUSED
         if self.phase is not Phase.AWARDING or helper_id != self.awardee:
             return [self._ignored("REFUSED from a helper that holds no pending award",
@@ -326,12 +369,42 @@ class RequesterSession:
             {"helper_id": helper_id, "reason": reason})]
         return events + self._award_next(now)
 
+    def _on_final(self, helper_id: str, result: AckResult, reason: str,
+                  now: float) -> list[Action]:
+        """COMPLETED or FAILED: always answered with CLOSE (it is re-sent until then)."""
+        close = self._confirm(helper_id, Decision.CLOSE, f"{result.name} acknowledged")
+        holds = (self.phase is Phase.COMMITTED and helper_id == self.winner) or (
+            self.phase is Phase.AWARDING and helper_id == self.awardee)
+        if not holds:
+            return [close, self._ignored(f"{result.name} from a helper that holds no award",
+                                         helper_id)]
+        if result is AckResult.COMPLETED:
+            if self.phase is Phase.AWARDING:      # the COMMITTED ack was lost
+                self.winner = helper_id
+                self.committed_at = now
+            self.phase = Phase.COMPLETED
+            self._next_resend = math.inf
+            self.commit_deadline = math.inf
+            return [close, SessionEvent("completed", f"{helper_id} completed the help task",
+                                        {"helper_id": helper_id,
+                                         "latency": now - self.opened_at})]
+        return [close, SessionEvent("helper_failed", f"{helper_id} gave up: {reason}",
+                                    {"helper_id": helper_id, "reason": reason})
+                ] + self._reauction(helper_id, f"{helper_id} failed: {reason}", now)
+
     def helper_lost(self, helper_id: str, now: float) -> list[Action]:
-        """A robot left the graph: stop waiting for it."""
+        """A robot left the graph: stop waiting for it; re-auction a commitment it held."""
         self.expected.discard(helper_id)
+        if self.phase in (Phase.AWARDING, Phase.COMMITTED):
+            self.lost.add(helper_id)
         if self.phase is Phase.AWARDING and helper_id == self.awardee:
+            self.excluded.add(helper_id)
             return [SessionEvent("helper_lost", f"{helper_id} went offline before acking",
                                  {"helper_id": helper_id})] + self._award_next(now)
+        if self.phase is Phase.COMMITTED and helper_id == self.winner:
+            return [SessionEvent("helper_lost", f"{helper_id} went offline after committing",
+                                 {"helper_id": helper_id, "committed": True})
+                    ] + self._reauction(helper_id, f"{helper_id} went offline", now)
         if self.phase is Phase.COLLECTING:
             return self._maybe_close_early(now)
         return []
@@ -343,14 +416,51 @@ class RequesterSession:
         if holder is not None and self.phase in (Phase.AWARDING, Phase.COMMITTED):
             actions.append(self._confirm(holder, Decision.CANCEL, reason))
         self.phase = Phase.CANCELLED
-        self._next_resend = self._retry_at = math.inf
+        self._next_resend = self._retry_at = self.commit_deadline = math.inf
         actions.append(SessionEvent("cancelled", reason, {}))
         return actions
+
+    def _reauction(self, helper_id: str, why: str, now: float) -> list[Action]:
+        """A commitment was lost: broadcast the next attempt without that helper."""
+        self.excluded.add(helper_id)
+        self.winner = self.awardee = None
+        self.commit_deadline = math.inf
+        self._next_resend = math.inf
+        if self.reauctions >= self.config.max_reauctions:
+            self.phase = Phase.FAILED
+            return [SessionEvent("no_feasible_offer",
+                                 f"{self.request_id}: {why}; no re-auction left "
+                                 f"({self.reauctions} done)",
+                                 {"declines": {}, "not_committed": [helper_id], "silent": [],
+                                  "attempt": self.attempt, "will_retry": False})]
+        self.reauctions += 1
+        self._rounds = 1
+        return [SessionEvent("reauction", f"re-auctioning {self.request_id}: {why}",
+                             {"attempt": self.attempt + 1, "excluded": sorted(self.excluded),
+                              "reauctions": self.reauctions})] + self._new_round(now)
+
+    def _new_round(self, now: float) -> list[Action]:
+        self.attempt += 1
+        self.phase = Phase.COLLECTING
+        self.deadline = now + self.config.bidding_window
+        self.offers.clear()
+        self.tried.clear()
+        self._decided.clear()
+        self._arrivals = 0
+        self._retry_at = math.inf
+        return [Rebroadcast(self.attempt)]
 
     def tick(self, now: float) -> list[Action]:
         """Advance timers: close the window, re-send an ACCEPT, time out, retry."""
         if self.phase is Phase.COLLECTING and now >= self.deadline:
             return self._close(now, "bidding window elapsed")
+        if self.phase is Phase.COMMITTED and now >= self.commit_deadline:
+            helper = self.winner or ""
+            return [SessionEvent("commitment_timeout",
+                                 f"{helper} made no progress before its deadline",
+                                 {"helper_id": helper}),
+                    self._confirm(helper, Decision.CANCEL, "commitment deadline passed")
+                    ] + self._reauction(helper, f"{helper} missed its deadline", now)
         if self.phase is Phase.AWARDING and now >= self._next_resend:
             assert self.awardee is not None
             if self._resends >= self.config.max_resends:
@@ -369,16 +479,9 @@ class RequesterSession:
                                   selection_reason(offer, self.config.strategy,
                                                    self.conflict_cell, self.distance))]
         if self.phase is Phase.RETRY_WAIT and now >= self._retry_at:
-            self.attempt += 1
-            self.phase = Phase.COLLECTING
-            self.deadline = now + self.config.bidding_window
-            self.offers.clear()
-            self.tried.clear()
-            self._decided.clear()
-            self._arrivals = 0
-            self._retry_at = math.inf
+            self._rounds += 1
             return [SessionEvent("retry", f"re-broadcasting {self.request_id}",
-                                 {"attempt": self.attempt}), Rebroadcast(self.attempt)]
+                                 {"attempt": self.attempt + 1})] + self._new_round(now)
         return []
 
     def next_deadline(self) -> float | None:
@@ -389,6 +492,8 @@ class RequesterSession:
             return self._next_resend
         if self.phase is Phase.RETRY_WAIT:
             return self._retry_at
+        if self.phase is Phase.COMMITTED:
+            return self.commit_deadline
         return None
 
     # ----------------------------------------------------------------- internals
@@ -396,7 +501,7 @@ class RequesterSession:
     def ranking(self) -> list[Offer]:
         """Feasible offers not yet tried, best first."""
         return rank_offers(self.offers.values(), self.config.strategy, self.conflict_cell,
-                           distance=self.distance, exclude=self.tried)
+                           distance=self.distance, exclude=[*self.tried, *self.excluded])
 
     def _maybe_close_early(self, now: float) -> list[Action]:
         if self.phase is not Phase.COLLECTING or not self.expected:
@@ -447,7 +552,7 @@ class RequesterSession:
         parts += [f"{h}: no answer" for h in silent]
         text = (f"no feasible offer for {self.request_id} (attempt {self.attempt}): "
                 + ("; ".join(parts) if parts else "nobody answered"))
-        retry = self.attempt + 1 < self.config.max_attempts
+        retry = self._rounds < self.config.max_attempts
         self.phase = Phase.RETRY_WAIT if retry else Phase.FAILED
         self._retry_at = now + self.config.retry_delay if retry else math.inf
         self._next_resend = math.inf
@@ -506,17 +611,41 @@ class _Answer:
     payload: Any = None
     last_sequence: int = -1
     last_reply: HelperReply | None = None
+    finished: AckResult | None = None   # COMPLETED / FAILED: this job can never be re-adopted
+
+
+@dataclass
+class _Final:
+    reply: HelperReply
+    next_at: float
+    sends: int = 1
+
+
+@dataclass(frozen=True)
+class FinalConfig:
+    """How a helper re-sends COMPLETED / FAILED until the requester answers CLOSE."""
+
+    interval: float = 0.5
+    backoff: float = 1.5
+    max_interval: float = 4.0
+    max_sends: int = 8
 
 
 class HelperState:
     """The helper's side: which requests it answered and its single help commitment."""
 
-    def __init__(self, robot_id: str, *, memory: int = 512) -> None:
+    def __init__(self, robot_id: str, *, memory: int = 512,
+                 finals: FinalConfig | None = None) -> None:
         self.robot_id = robot_id
         self._memory = memory
         self._answers: OrderedDict[str, _Answer] = OrderedDict()
+        self._finals: dict[str, _Final] = {}     # COMPLETED/FAILED awaiting CLOSE
+        self.final_config = finals or FinalConfig()
         self.committed: str | None = None       # request id of the adopted help
         self.pending: str | None = None         # request id being validated for adoption
+
+    def __len__(self) -> int:
+        return len(self._answers)
 
     @property
     def busy(self) -> bool:
@@ -554,6 +683,9 @@ class HelperState:
         answer = _Answer(requester_id, attempt, can_help, payload)
         if previous is not None:
             answer.last_sequence = previous.last_sequence
+            answer.finished = previous.finished
+            if previous.finished is not None:
+                answer.can_help = False
         self._answers[request_id] = answer
         while len(self._answers) > self._memory:
             oldest = next(iter(self._answers))
@@ -570,8 +702,10 @@ class HelperState:
             self._answers[request_id].attempt = attempt
 
     def on_confirmation(self, request_id: str, requester_id: str, helper_id: str,
-                        decision: Decision | int, sequence: int) -> HelperReply:
-        """Judge a confirmation from a requester."""
+                        decision: Decision | int, sequence: int,
+                        unavailable: str = "") -> HelperReply:
+        """Judge a confirmation from a requester (``unavailable``: why this robot cannot take a
+        help task right now, re-checked on every ACCEPT)."""
         if helper_id and helper_id != self.robot_id:
             return HelperReply(Reply.IGNORE, request_id, requester_id,
                                reason=f"addressed to {helper_id}")
@@ -584,14 +718,22 @@ class HelperState:
             if sequence <= answer.last_sequence:
                 return HelperReply(Reply.IGNORE, request_id, requester_id,
                                    reason=f"stale or duplicate sequence {sequence}")
+            if sequence > answer.last_sequence + SEQUENCE_WINDOW:
+                return HelperReply(Reply.IGNORE, request_id, requester_id,
+                                   reason=f"sequence {sequence} jumps beyond the window")
             answer.last_sequence = sequence
-        reply = self._decide(request_id, requester_id, decision, sequence, answer)
+        if decision is Decision.CLOSE:
+            closed = self._finals.pop(request_id, None)
+            return HelperReply(Reply.IGNORE, request_id, requester_id, sequence=sequence,
+                               reason="exchange closed" if closed else "nothing to close")
+        reply = self._decide(request_id, requester_id, decision, sequence, answer,
+                             unavailable)
         if answer is not None and reply.kind is Reply.ACK:
             answer.last_reply = reply
         return reply
 
     def _decide(self, request_id: str, requester_id: str, decision: Decision, sequence: int,
-                answer: _Answer | None) -> HelperReply:
+                answer: _Answer | None, unavailable: str = "") -> HelperReply:
         def ack(result: AckResult, reason: str = "", released: bool = False) -> HelperReply:
             return HelperReply(Reply.ACK, request_id, requester_id, result, sequence, reason,
                                released)
@@ -602,6 +744,8 @@ class HelperState:
             if self.pending == request_id:
                 return HelperReply(Reply.IGNORE, request_id, requester_id, sequence=sequence,
                                    reason="adoption in progress")
+            if answer is not None and answer.finished is not None:
+                return ack(answer.finished, "this help task is already over (re-ack)")
             holder = self.holder()
             if holder is not None:
                 other = self.requester_of(holder)
@@ -611,6 +755,8 @@ class HelperState:
                 return ack(AckResult.REFUSED, "no offer was made for this request")
             if not answer.can_help:
                 return ack(AckResult.REFUSED, "this robot declined the request")
+            if unavailable:
+                return ack(AckResult.REFUSED, unavailable)
             self.pending = request_id
             return HelperReply(Reply.ADOPT, request_id, requester_id, None, sequence)
         released = self.holder() == request_id
@@ -641,18 +787,84 @@ class HelperState:
             answer.can_help = False
         return self._final(request_id, AckResult.REFUSED, reason)
 
-    def complete(self) -> HelperReply:
-        """The help task was carried out: tell the requester and become free."""
+    def complete(self, now: float = 0.0) -> HelperReply:
+        """The help task was carried out: tell the requester (re-sent until CLOSE), become
+        free, and never adopt this job again."""
         request_id = self.committed
         if request_id is None:
             return HelperReply(Reply.IGNORE, reason="no commitment")
         self.committed = None
-        return self._final(request_id, AckResult.COMPLETED, "help task carried out")
+        return self._finish(request_id, AckResult.COMPLETED, "help task carried out", now)
+
+    def fail(self, reason: str, now: float = 0.0) -> HelperReply:
+        """The robot gives up the help it holds (reset, shutdown): FAILED to the requester."""
+        request_id = self.holder()
+        if request_id is None:
+            return HelperReply(Reply.IGNORE, reason="no commitment")
+        self.committed = self.pending = None
+        return self._finish(request_id, AckResult.FAILED, reason, now)
+
+    def release_if_requester(self, requester_id: str) -> str | None:
+        """The requester left: drop the commitment held for it (its request id, else None)."""
+        holder = self.holder()
+        if holder is None or self.requester_of(holder) != requester_id:
+            return None
+        self.committed = self.pending = None
+        answer = self._answers.get(holder)
+        if answer is not None:
+            answer.finished = AckResult.FAILED
+            answer.can_help = False
+        self._finals.pop(holder, None)
+        return holder
+
+    def forget_finals_of(self, requester_id: str) -> None:
+        """Stop re-sending to a requester that left."""
+        for rid in [r for r, f in self._finals.items() if f.reply.requester_id == requester_id]:
+            del self._finals[rid]
+
+    def tick(self, now: float) -> tuple[list[HelperReply], list[HelperReply]]:
+        """Finals due for a re-send, and finals given up (never CLOSEd after max_sends)."""
+        due: list[HelperReply] = []
+        given_up: list[HelperReply] = []
+        cfg = self.final_config
+        for rid, final in list(self._finals.items()):
+            if now < final.next_at:
+                continue
+            if final.sends >= cfg.max_sends:
+                given_up.append(final.reply)
+                del self._finals[rid]
+                continue
+            final.sends += 1
+            wait = min(cfg.interval * cfg.backoff ** (final.sends - 1), cfg.max_interval)
+            final.next_at = now + wait
+            due.append(final.reply)
+        return due, given_up
+
+    @property
+    def unclosed(self) -> list[str]:
+        """Request ids whose COMPLETED / FAILED still awaits its CLOSE."""
+        return sorted(self._finals)
 
     def release_all(self) -> None:
-        """Forget everything (robot reset)."""
+        """Forget everything (robot reset), re-sends of finals included."""
         self._answers.clear()
+        self._finals.clear()
         self.committed = self.pending = None
+
+    def keep_final(self, reply: HelperReply, now: float) -> None:
+        """Re-send ``reply`` (a FAILED sent before a reset) until CLOSE, after a release_all."""
+        if reply.kind is Reply.ACK and reply.request_id:
+            self._finals[reply.request_id] = _Final(reply, now + self.final_config.interval)
+
+    def _finish(self, request_id: str, result: AckResult, reason: str,
+                now: float) -> HelperReply:
+        answer = self._answers.get(request_id)
+        if answer is not None:
+            answer.finished = result
+            answer.can_help = False
+        reply = self._final(request_id, result, reason)
+        self._finals[request_id] = _Final(reply, now + self.final_config.interval)
+        return reply
 
     def _final(self, request_id: str, result: AckResult, reason: str) -> HelperReply:
         answer = self._answers.get(request_id)

@@ -1,10 +1,13 @@
-"""One robot of the fleet: asks for help on a conflict, answers other robots' requests.
+"""One robot of the fleet: ROS wiring around ``robot_agent.RobotAgent`` (the plain core).
 
-Thin rclpy wiring around the plain cores: ``protocol`` (sessions, commitments, selection),
-``reasoning`` (template / grammar-constrained LLM) and ``planning`` (help task, pick/place
-steps, meaning check). Run one node per robot, named ``help_agent``, in the robot's namespace::
+Run one node per robot, named ``help_agent``, in the robot's namespace::
 
     python -m help_agent.robot_node --ros-args -r __ns:=/forklift_1 --params-file robot.yaml
+
+What this node does, and nothing more: declare and check parameters, validate every incoming
+message at the boundary (``help_common.validation``: a bad one is dropped, counted and logged
+once per sender per minute), turn callbacks into agent events and carry out the effects the
+agent returns (publish, call the planner, run reasoning, publish the state, log an event).
 
 Topics (names from ``help_common.names``; QoS from ``help_common.qos``):
 
@@ -22,32 +25,33 @@ conflicts                   sub   Conflict              reliable, volatile, dept
 /world/state                sub   WorldState            best effort, depth 1 (matches any sim)
 state                       pub   RobotState            reliable, transient local, depth 1
 help/events                 pub   std_msgs/String       reliable, volatile, depth 100 (JSON)
+~/test_faults               sub   std_msgs/String       only under the test flag (JSON faults)
 =========================== ===== ===================== =========================================
 
-Nothing blocks the executor: planner calls are asynchronous with a timeout checked by the
-20 Hz protocol tick (a dead planner makes the robot decline with a reason), LLM calls run in a
-worker thread whose results come back through a guard condition. Protocol time is a steady
-clock, so simulated time (/clock) never stalls the protocol.
-
-Changing ``start_cell``, ``tasks``, ``capabilities``, ``robot_type`` or ``map_file`` with
-set_parameters resets the robot (all sessions and commitments forgotten, CANCEL sent for awards
-it holds, back to the start cell, own tasks re-planned); ``~/reset`` (std_srvs/Trigger) does the
-same without changing anything. Other parameters apply to the next request.
+Nothing blocks the executor: planner calls are asynchronous with a deadline checked by the
+20 Hz tick, LLM calls run in a worker thread whose results come back through a guard
+condition. Protocol time is a steady clock, so simulated time never stalls the protocol.
+All publishers and subscriptions are made by ``_make_publisher`` / ``_make_subscription``
+(the one place where message signing and verification will hook in), and every callback runs
+under a last-resort guard that logs a ``callback_error`` event and keeps the node alive (tests
+treat that event as a bug).
 """
 
 from __future__ import annotations
 
 import array
-import itertools
 import json
+import math
 import os
 import queue
 import signal
 import sys
 import time
+import traceback
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
@@ -62,105 +66,72 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from help_agent import planning
-from help_agent.parameters import PARAMETERS, READ_ONLY_PARAMS, REASONER_PARAMS, RESET_PARAMS
-from help_agent.protocol import (
-    STRATEGIES,
-    Decision,
-    HelperState,
-    Offer,
-    Phase,
-    Rebroadcast,
-    Reply,
-    RequesterSession,
-    SendConfirmation,
-    SessionConfig,
-    SessionEvent,
+from help_agent.parameters import (
+    PARAMETERS,
+    READ_ONLY_PARAMS,
+    REASONER_PARAMS,
+    RESET_PARAMS,
+    TEST_FAULTS_ARG,
+    TEST_FAULTS_ENV,
 )
-from help_agent.reasoning import (
-    BACKENDS,
-    ConflictInfo,
-    HelpAnswer,
-    HelpSite,
-    HelpStl,
-    RequestInfo,
-    RobotProfile,
-    make_reasoner,
+from help_agent.protocol import STRATEGIES, SessionConfig
+from help_agent.reasoning import BACKENDS, make_reasoner
+from help_agent.robot_agent import (
+    AckIn,
+    AgentConfig,
+    CallPlanner,
+    ConfirmationIn,
+    ConflictIn,
+    Crash,
+    Faults,
+    ForgetCalls,
+    Log,
+    PeerState,
+    PlanOutcome,
+    Publish,
+    PublishState,
+    RequestIn,
+    RobotAgent,
+    Think,
 )
-from help_common import names
+from help_common import names, validation
+from help_common.convert import (
+    cell_from_msg,
+    cell_to_msg,
+    cells_from_msgs,
+    cells_to_msgs,
+    offer_from_msg,
+    regions_to_msgs,
+)
 from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS, WORLD_QOS
 from help_msgs.msg import (
     Conflict,
-    GridCell,
     HelpAck,
     HelpConfirmation,
     HelpOffer,
     HelpRequest,
-    Region,
     RobotState,
     WorldState,
 )
 from help_msgs.srv import PlanPath
 
-Cell = tuple[int, int]
-
 TICK_PERIOD = 0.05          # protocol timer (s): window deadlines, re-sends, planner timeouts
 GRAPH_PERIOD = 1.0          # how often the live-robot set is refreshed (s)
-PLANNER_WAIT = 5.0          # how long a call waits for an undiscovered planner service (s)
+PLANNER_WAIT = 5.0          # how long an offer waits for an undiscovered planner service (s)
 OUTBOX_HOLD = 3.0           # how long a message waits for its topic's first reader (s)
-PLAN_STATUS = {"optimal": HelpOffer.PLAN_OPTIMAL, "infeasible": HelpOffer.PLAN_INFEASIBLE,
-               "timeout": HelpOffer.PLAN_TIMEOUT, "error": HelpOffer.PLAN_ERROR}
-
-
-def cell_msg(cell: Sequence[int]) -> GridCell:
-    return GridCell(x=int(cell[0]), y=int(cell[1]))
-
-
-def msg_cell(msg: GridCell) -> Cell:
-    return (int(msg.x), int(msg.y))
-
-
-def region_msgs(regions: dict[str, list[Cell]]) -> list[Region]:
-    return [Region(name=n, cells=[cell_msg(c) for c in cs]) for n, cs in regions.items()]
-
-
-@dataclass(frozen=True)
-class PlanOutcome:
-    """A planner answer (PlanPath response) as plain data."""
-
-    status: str
-    message: str
-    path: list[Cell]
-    makespan: int
-    orig_makespan: int
-    tau_help: int
-    tau_new: int
-    solve_seconds: float
-
-    @classmethod
-    def from_response(cls, r: PlanPath.Response) -> PlanOutcome:
-        return cls(r.status, r.message, [msg_cell(c) for c in r.path], int(r.makespan),
-                   int(r.orig_makespan), int(r.tau_help), int(r.tau_new), float(r.solve_seconds))
-
-
-@dataclass
-class OfferedHelp:
-    """What a helper remembers about an offer, to execute it on ACCEPT."""
-
-    request_id: str
-    requester_id: str
-    cell: Cell
-    site: HelpSite
-    help_stl: str
-    stl_source: str
-    path: list[Cell]
-    offer: HelpOffer
+MAX_HELD = 256              # messages waiting for a reader at most
+MAX_INBOX_PUBLISHERS = 96   # publishers to other robots' inboxes (LRU, 3 per peer)
+TEST_FAULTS_TOPIC = "~/test_faults"
 
 
 @dataclass
 class _PendingCall:
     deadline: float
-    future: Future
-    finish: Callable[[PlanOutcome | None, str], None]
+    future: Future | None
+    request: PlanPath.Request
+    wait_until: float
+    what: str
+    sent: float
 
 
 @dataclass
@@ -170,95 +141,128 @@ class _Held:
     msg: Any
 
 
-@dataclass
-class Config:
-    """Parameters as plain values (re-read on every change)."""
-
-    values: dict[str, Any] = field(default_factory=dict)
-
-    def __getattr__(self, name: str) -> Any:
-        try:
-            return self.values[name]
-        except KeyError:
-            raise AttributeError(name) from None
-
-
 def _mono() -> float:
     return time.monotonic()
 
 
-class RobotNode(Node):
-    """The robot: parameters, topics and services wired to the protocol cores."""
+def test_faults_enabled(argv: Sequence[str]) -> bool:
+    """Whether this process was started with the explicit test flag."""
+    return os.environ.get(TEST_FAULTS_ENV, "") == "1" or TEST_FAULTS_ARG in argv
 
-    def __init__(self) -> None:
+
+def _fill(msg: Any, fields: dict) -> Any:
+    """Set plain ``fields`` on a message (cells and cell lists converted)."""
+    for key, value in fields.items():
+        if key in ("conflict_cell", "helper_cell", "cell"):
+            value = cell_to_msg(value)
+        elif key == "plan":
+            value = cells_to_msgs(value)
+        elif key == "help_regions":
+            value = regions_to_msgs(value)
+        setattr(msg, key, value)
+    return msg
+
+
+class RobotNode(Node):
+    """The robot: parameters, topics and services wired to ``RobotAgent``."""
+
+    def __init__(self, *, test_faults: bool = False) -> None:
         super().__init__(names.ROBOT_NODE_NAME)
         for name, (default, text) in PARAMETERS.items():
             value = Parameter.Type.STRING_ARRAY if default is None else default
-            self.declare_parameter(name, value, ParameterDescriptor(description=text))
-        self.cfg = self._read_config()
+            read_only = name in READ_ONLY_PARAMS
+            self.declare_parameter(name, value, ParameterDescriptor(description=text,
+                                                                    read_only=read_only))
+        self.values = self._read_values()
         namespace = self.get_namespace().strip("/")
-        robot_id = str(self.cfg.robot_id or namespace)
-        if not robot_id or "/" in robot_id or (namespace and robot_id != namespace):
+        robot_id = str(self.values["robot_id"] or namespace)
+        if not names.is_valid_robot_id(robot_id) or (namespace and robot_id != namespace):
             raise SystemExit(
                 f"robot_id {robot_id!r} and namespace {self.get_namespace()!r} disagree: start "
                 "the node in namespace /<robot_id> (--ros-args -r __ns:=/forklift_1)")
         self.robot_id = robot_id
-        problem = self._check_values(self.cfg.values)
+        problem = self._check_values(self.values)
         if problem:
             raise SystemExit(f"{robot_id}: bad parameters: {problem}")
-        self.grid = self._load_grid(self.cfg.map_file)
-        self._state_pub = self.create_publisher(RobotState, names.STATE, STATE_QOS)
-        self._events_pub = self.create_publisher(String, names.EVENTS, EVENTS_QOS)
+        self.test_faults = test_faults
+        faults = self._faults_from(self.values)
+        if faults != Faults() and not test_faults:
+            raise SystemExit(f"{robot_id}: test fault parameters need {TEST_FAULTS_ENV}=1 or "
+                             f"{TEST_FAULTS_ARG}; refusing to start")
+        self.grid = self._load_grid(self.values["map_file"])
+        self.bounds = validation.Bounds(self.grid.width, self.grid.height,
+                                        max(int(self.values["horizon"]) * 4, 1))
+        self.drops = validation.DropLog()
+        self.guard_failures = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{robot_id}-llm")
         self._results: queue.Queue = queue.Queue()
-        self._wake = self.create_guard_condition(self._drain_results)
-        self.reasoner = self._make_reasoner()
-        self.helper = HelperState(robot_id)
-        self.sessions: dict[str, RequesterSession] = {}
-        self._request_msgs: dict[str, HelpRequest] = {}
-        self._conflicts_seen: dict[str, str] = {}
         self._calls: dict[int, _PendingCall] = {}
-        self._scheduled: list[tuple[float, int, Callable[[], None]]] = []
         self._held: list[_Held] = []
-        self._inbox_pubs: dict[str, Any] = {}
-        self._call_ids = itertools.count()
-        self._request_counter = itertools.count()
+        self._inbox_pubs: OrderedDict[str, Any] = OrderedDict()
         self._epoch = 0
-        self._plan_token = 0
-        self._nonce = f"{int(time.time() * 1000) % 100000000:08d}"
-        self._live: set[str] = set()
         self._next_graph = 0.0
-        self._drop_confirmations = int(self.cfg.test_drop_confirmations)
-        self._world_robots: dict[str, RobotState] = {}
-        self._pallets: list[Cell] = []
-        self._help_done: tuple[str, int] | None = None      # (request id, plan index)
-        self._crashing = False
-        self._reset_state()
-
-        self._request_pub = self.create_publisher(HelpRequest, names.HELP_REQUESTS, PROTOCOL_QOS)
-        self.create_subscription(HelpRequest, names.HELP_REQUESTS, self._on_request, PROTOCOL_QOS)
-        self.create_subscription(HelpOffer, names.OFFERS, self._on_offer, PROTOCOL_QOS)
-        self.create_subscription(HelpAck, names.ACKS, self._on_ack, PROTOCOL_QOS)
-        self.create_subscription(HelpConfirmation, names.CONFIRMATIONS, self._on_confirmation,
-                                 PROTOCOL_QOS)
-        self.create_subscription(Conflict, names.CONFLICTS, self._on_conflict, CONFLICT_QOS)
-        self.create_subscription(WorldState, names.WORLD_STATE, self._on_world, WORLD_QOS)
-        self._planner = self.create_client(PlanPath, self.cfg.planner_service)
-        self.create_service(Trigger, names.RESET_SERVICE, self._on_reset_service)
+        self._events_pub = self._make_publisher(String, names.EVENTS, EVENTS_QOS)
+        self._state_pub = self._make_publisher(RobotState, names.STATE, STATE_QOS)
+        self._request_pub = self._make_publisher(HelpRequest, names.HELP_REQUESTS, PROTOCOL_QOS)
+        self._wake = self.create_guard_condition(self._guarded("results", self._drain_results))
+        self.agent = RobotAgent(self._agent_config(), self.grid, self._make_reasoner(),
+                                now=_mono(), nonce=self._nonce(), faults=faults)
+        self._make_subscription(HelpRequest, names.HELP_REQUESTS, self._on_request,
+                                PROTOCOL_QOS)
+        self._make_subscription(HelpOffer, names.OFFERS, self._on_offer, PROTOCOL_QOS)
+        self._make_subscription(HelpAck, names.ACKS, self._on_ack, PROTOCOL_QOS)
+        self._make_subscription(HelpConfirmation, names.CONFIRMATIONS, self._on_confirmation,
+                                PROTOCOL_QOS)
+        self._make_subscription(Conflict, names.CONFLICTS, self._on_conflict, CONFLICT_QOS)
+        self._make_subscription(WorldState, names.WORLD_STATE, self._on_world, WORLD_QOS)
+        if test_faults:
+            self._make_subscription(String, TEST_FAULTS_TOPIC, self._on_test_faults, 10)
+        self._planner = self.create_client(PlanPath, self.values["planner_service"])
+        self.create_service(Trigger, names.RESET_SERVICE,
+                            self._guarded("reset", self._on_reset_service))
         self.add_on_set_parameters_callback(self._validate_parameters)
-        self.add_post_set_parameters_callback(self._parameters_applied)
-        self.create_timer(TICK_PERIOD, self._tick, clock=self._steady)
-        self.create_timer(float(self.cfg.state_period), self._publish_state, clock=self._steady)
-        self._event("started", robot_type=self.cfg.robot_type, cell=list(self.cell),
-                    capabilities=self.cfg.capabilities, tasks=self.tasks,
-                    backend=self.reasoner.backend, strategy=self.cfg.strategy)
-        self._publish_state()
-        self._plan_own("start")
+        self.add_post_set_parameters_callback(self._guarded("parameters",
+                                                            self._parameters_applied))
+        self.create_timer(TICK_PERIOD, self._guarded("tick", self._tick), clock=self._steady)
+        self.create_timer(float(self.values["state_period"]),
+                          self._guarded("state", self._publish_state), clock=self._steady)
+        self._run(self.agent.start(_mono()))
+
+    # ================================================================= the two hooks
+
+    def _make_publisher(self, msg_type: type, topic: str, qos: Any):
+        """Every publisher of the node (message signing hooks in here)."""
+        return self.create_publisher(msg_type, topic, qos)
+
+    def _make_subscription(self, msg_type: type, topic: str,
+                           callback: Callable[[Any], None], qos: Any):
+        """Every subscription of the node (verification hooks in here), under the guard."""
+        return self.create_subscription(msg_type, topic, self._guarded(topic, callback), qos)
+
+    def _guarded(self, what: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """Last resort: an exception never leaves a callback. Each time it fires is a bug,
+        reported as a ``callback_error`` event with its context."""
+        def run(*args: Any) -> Any:
+            try:
+                return fn(*args)
+            except Exception as exc:  # noqa: BLE001 - keep the robot alive, report the bug
+                self.guard_failures += 1
+                detail = traceback.format_exc(limit=6)
+                self.get_logger().error(f"callback {what} failed: {exc!r}\n{detail}")
+                try:
+                    self._event("callback_error", callback=what, error=repr(exc)[:500],
+                                count=self.guard_failures)
+                except Exception:  # noqa: BLE001 - the report itself must not raise
+                    pass
+                if args and isinstance(args[-1], (SetParametersResult, Trigger.Response)):
+                    return args[-1]
+                return None
+        return run
 
     # ================================================================= configuration
 
-    def _read_config(self) -> Config:
+    def _read_values(self) -> dict[str, Any]:
         values = {}
         for name in PARAMETERS:
             try:
@@ -268,7 +272,13 @@ class RobotNode(Node):
             values[name] = [] if value is None and name == "tasks" else value
         values["tasks"] = [str(t) for t in values["tasks"]]
         values["start_cell"] = list(values["start_cell"])
-        return Config(values)
+        return values
+
+    @staticmethod
+    def _faults_from(values: dict[str, Any]) -> Faults:
+        return Faults(drop_confirmations=int(values["test_drop_confirmations"]),
+                      offer_delay=float(values["test_offer_delay"]),
+                      crash_after_offer=bool(values["test_crash_after_offer"]))
 
     @staticmethod
     def _load_grid(map_file: str):
@@ -300,147 +310,196 @@ class RobotNode(Node):
         if problem:
             return problem
         for name in ("bidding_window", "ack_timeout", "max_ack_wait", "retry_delay",
-                     "planner_timeout", "state_period"):
+                     "planner_timeout", "state_period", "step_period", "commit_margin"):
             if not float(values.get(name, 1.0)) > 0:
                 return f"{name} must be > 0"
         if float(values.get("ack_backoff", 1.0)) < 1.0:
             return "ack_backoff must be >= 1"
-        if int(values.get("max_resends", 0)) < 0 or int(values.get("max_attempts", 1)) < 1:
-            return "max_resends must be >= 0 and max_attempts >= 1"
+        if int(values.get("max_resends", 0)) < 0 or int(values.get("max_attempts", 1)) < 1 \
+                or int(values.get("max_reauctions", 0)) < 0:
+            return "max_resends, max_reauctions must be >= 0 and max_attempts >= 1"
         if int(values.get("horizon", 1)) < 1:
             return "horizon must be >= 1"
         return ""
 
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        values = dict(self.cfg.values)
-        for p in params:
-            if p.name in READ_ONLY_PARAMS and p.value != self.cfg.values.get(p.name):
-                return SetParametersResult(successful=False,
-                                           reason=f"{p.name} is read-only after start")
-            values[p.name] = p.value
-        if values.get("tasks") is None:
-            values["tasks"] = []
-        problem = self._check_values(values)
+        try:
+            values = dict(self.values)
+            for p in params:
+                if p.name in READ_ONLY_PARAMS and p.value != self.values.get(p.name):
+                    return SetParametersResult(successful=False,
+                                               reason=f"{p.name} is read-only after start")
+                values[p.name] = p.value
+            if values.get("tasks") is None:
+                values["tasks"] = []
+            problem = self._check_values(values)
+        except Exception as exc:  # noqa: BLE001 - a malformed value is refused, not fatal
+            problem = f"cannot apply parameters: {exc}"
         return SetParametersResult(successful=not problem, reason=problem)
 
     def _parameters_applied(self, params: list[Parameter]) -> None:
         changed = {p.name for p in params}
-        self.cfg = self._read_config()
-        self._drop_confirmations = int(self.cfg.test_drop_confirmations)
+        self.values = self._read_values()
         self._event("parameters", changed=sorted(changed))
         if changed & REASONER_PARAMS:
-            self.reasoner = self._make_reasoner()
+            self.agent.reasoner = self._make_reasoner()
         if "map_file" in changed:
-            self.grid = self._load_grid(self.cfg.map_file)
-        if changed & RESET_PARAMS:
-            self.reset(f"parameters changed: {', '.join(sorted(changed & RESET_PARAMS))}")
+            self.grid = self._load_grid(self.values["map_file"])
+        self.bounds = validation.Bounds(self.grid.width, self.grid.height,
+                                        max(int(self.values["horizon"]) * 4, 1))
+        reset = bool(changed & RESET_PARAMS)
+        why = f"parameters changed: {', '.join(sorted(changed & RESET_PARAMS))}"
+        self._run(self.agent.reconfigure(self._agent_config(), self.grid, reset=reset, why=why,
+                                         now=_mono(), nonce=self._nonce()))
+
+    def _agent_config(self) -> AgentConfig:
+        v = self.values
+        session = SessionConfig(
+            strategy=v["strategy"], bidding_window=float(v["bidding_window"]),
+            ack_timeout=float(v["ack_timeout"]), backoff=float(v["ack_backoff"]),
+            max_ack_wait=float(v["max_ack_wait"]), max_resends=int(v["max_resends"]),
+            max_attempts=int(v["max_attempts"]), retry_delay=float(v["retry_delay"]),
+            step_period=float(v["step_period"]), commit_margin=float(v["commit_margin"]),
+            max_reauctions=int(v["max_reauctions"]))
+        return AgentConfig(robot_id=self.robot_id, robot_type=str(v["robot_type"]),
+                           capabilities=str(v["capabilities"]),
+                           start_cell=(int(v["start_cell"][0]), int(v["start_cell"][1])),
+                           tasks=tuple(v["tasks"]), session=session,
+                           planner_wait=min(PLANNER_WAIT, float(v["planner_timeout"])))
 
     def _make_reasoner(self):
-        backend = str(self.cfg.llm_backend)
+        backend = str(self.values["llm_backend"])
         try:
-            return make_reasoner(backend, model_path=str(self.cfg.model_path),
-                                 log=self._llm_log, n_ctx=int(self.cfg.llm_n_ctx),
-                                 n_threads=int(self.cfg.llm_threads) or None)
+            return make_reasoner(backend, model_path=str(self.values["model_path"]),
+                                 log=self._llm_log, n_ctx=int(self.values["llm_n_ctx"]),
+                                 n_threads=int(self.values["llm_threads"]) or None)
         except Exception as exc:  # noqa: BLE001 - a missing model must not kill the robot
             self.get_logger().error(
                 f"llm backend unavailable ({exc}); falling back to the template backend")
             self._event("backend_fallback", requested=backend, error=str(exc))
             return make_reasoner("template")
 
-    @property
-    def tasks(self) -> list[str]:
-        return list(self.cfg.tasks)
-
-    def _session_config(self) -> SessionConfig:
-        c = self.cfg
-        return SessionConfig(strategy=c.strategy, bidding_window=float(c.bidding_window),
-                             ack_timeout=float(c.ack_timeout), backoff=float(c.ack_backoff),
-                             max_ack_wait=float(c.max_ack_wait), max_resends=int(c.max_resends),
-                             max_attempts=int(c.max_attempts), retry_delay=float(c.retry_delay))
-
-    # ================================================================= reset / state
-
-    def _reset_state(self) -> None:
-        self.cell: Cell = (int(self.cfg.start_cell[0]), int(self.cfg.start_cell[1]))
-        self.plan: list[Cell] = [self.cell]
-        self.plan_step = 0
-        self.pick_steps: list[int] = []
-        self.place_steps: list[int] = []
-        self.plan_revision = getattr(self, "plan_revision", 0) + 1
-        self.status = "idle"
-        self.carrying = False
-        self.current_request = ""
-        self._help_done = None
-
-    def reset(self, why: str) -> None:
-        """Forget every exchange and start over from the start cell (trial runner hook)."""
-        for session in list(self.sessions.values()):
-            if session.active or session.phase is Phase.COMMITTED:
-                self._apply(session, session.cancel(f"{self.robot_id} was reset"))
-        self._epoch += 1
-        for call in self._calls.values():
-            self._planner.remove_pending_request(call.future)
-        self._calls.clear()
-        self._scheduled.clear()
-        self.sessions.clear()
-        self._request_msgs.clear()
-        self._conflicts_seen.clear()
-        self.helper.release_all()
-        self._nonce = f"{int(time.time() * 1000) % 100000000:08d}"
-        self._reset_state()
-        self._event("reset", reason=why, cell=list(self.cell), tasks=self.tasks,
-                    capabilities=self.cfg.capabilities)
-        self._publish_state()
-        self._plan_own("reset")
+    @staticmethod
+    def _nonce() -> str:
+        return f"{int(time.time() * 1000) % 100000000:08d}"
 
     def _on_reset_service(self, request: Trigger.Request, response: Trigger.Response):
-        self.reset("~/reset called")
+        self._run(self.agent.reset("~/reset called", _mono(), self._nonce()))
         response.success = True
-        response.message = f"{self.robot_id} reset to {list(self.cell)}"
+        response.message = f"{self.robot_id} reset to {list(self.agent.cell)}"
         return response
 
-    def _profile(self) -> RobotProfile:
-        return RobotProfile(self.robot_id, str(self.cfg.robot_type), str(self.cfg.capabilities),
-                            self.cell)
+    # ================================================================= boundary
 
-    def _publish_state(self) -> None:
-        msg = RobotState()
+    def _accept(self, topic: str, msg: Any, problem: str) -> bool:
+        """Count and (rate-limited) log a bad message; True when ``msg`` may go in."""
+        if not problem:
+            return True
+        sender = validation.sender_of(msg)
+        report = self.drops.drop(topic, sender, _mono())
+        if report is not None:
+            self.get_logger().warning(f"dropped {report} bad message(s) on {topic} from "
+                                      f"{sender}: {problem}")
+            self._event("dropped", topic=topic, sender=sender, reason=problem[:200],
+                        count=report, total=self.drops.total)
+        return False
+
+    def _on_request(self, msg: HelpRequest) -> None:
+        if not self._accept(names.HELP_REQUESTS, msg, validation.check_request(msg, self.bounds)):
+            return
+        self._run(self.agent.on_request(RequestIn(
+            msg.request_id, msg.requester_id, int(msg.attempt), msg.description,
+            msg.conflict_id, msg.conflict_description, cell_from_msg(msg.conflict_cell),
+            int(msg.conflict_duration), tuple(msg.required_capabilities),
+            msg.requester_capabilities), _mono()))
+
+    def _on_offer(self, msg: HelpOffer) -> None:
+        if not self._accept(names.OFFERS, msg, validation.check_offer(msg, self.bounds)):
+            return
+        self._run(self.agent.on_offer(offer_from_msg(msg, keep_payload=False), _mono()))
+
+    def _on_ack(self, msg: HelpAck) -> None:
+        if not self._accept(names.ACKS, msg, validation.check_ack(msg)):
+            return
+        self._run(self.agent.on_ack(AckIn(msg.request_id, msg.helper_id, msg.requester_id,
+                                          int(msg.result), int(msg.sequence), msg.reason),
+                                    _mono()))
+
+    def _on_confirmation(self, msg: HelpConfirmation) -> None:
+        if not self._accept(names.CONFIRMATIONS, msg, validation.check_confirmation(msg)):
+            return
+        self._run(self.agent.on_confirmation(ConfirmationIn(
+            msg.request_id, msg.requester_id, msg.helper_id, int(msg.decision),
+            int(msg.sequence)), _mono()))
+
+    def _on_conflict(self, msg: Conflict) -> None:
+        if not self._accept(names.CONFLICTS, msg, validation.check_conflict(msg, self.bounds)):
+            return
+        self._run(self.agent.on_conflict(ConflictIn(
+            msg.conflict_id, msg.robot_id, msg.description, msg.object_type,
+            cell_from_msg(msg.cell), int(msg.duration)), _mono()))
+
+    def _on_world(self, msg: WorldState) -> None:
+        if not self._accept(names.WORLD_STATE, msg,
+                            validation.check_world_state(msg, self.bounds)):
+            return
+        robots = [PeerState(r.robot_id, cell_from_msg(r.cell), tuple(cells_from_msgs(r.plan)),
+                            int(r.plan_step), int(r.plan_revision), bool(r.carrying))
+                  for r in msg.robots]
+        self._run(self.agent.on_world(robots, cells_from_msgs(msg.pallets), _mono()))
+
+    def _on_test_faults(self, msg: String) -> None:
+        try:
+            values = json.loads(msg.data)
+        except ValueError:
+            values = None
+        if not isinstance(values, dict) or len(msg.data) > 1000:
+            self._accept(TEST_FAULTS_TOPIC, msg, "not a JSON object")
+            return
+        self._run(self.agent.set_faults(**values))
+
+    # ================================================================= effects
+
+    def _run(self, effects: list) -> None:
+        """Carry out what the agent decided, in order."""
+        for effect in effects:
+            if isinstance(effect, Log):
+                self._event(effect.kind, **effect.data)
+            elif isinstance(effect, Publish):
+                self._publish(effect)
+            elif isinstance(effect, PublishState):
+                self._publish_state(effect.fields)
+            elif isinstance(effect, CallPlanner):
+                self._call_planner(effect)
+            elif isinstance(effect, Think):
+                self._think(effect)
+            elif isinstance(effect, ForgetCalls):
+                self._epoch += 1
+                for call in self._calls.values():
+                    if call.future is not None:
+                        self._planner.remove_pending_request(call.future)
+                self._calls.clear()
+            elif isinstance(effect, Crash):
+                self._crash(effect.delay)
+
+    def _publish(self, effect: Publish) -> None:
+        stamp = self.get_clock().now().to_msg()
+        if effect.kind == "request":
+            msg = _fill(HelpRequest(), effect.fields)
+            msg.header.stamp = stamp
+            self._request_pub.publish(msg)
+            return
+        msg_type, inbox = {"offer": (HelpOffer, names.OFFERS),
+                           "confirmation": (HelpConfirmation, names.CONFIRMATIONS),
+                           "ack": (HelpAck, names.ACKS)}[effect.kind]
+        msg = _fill(msg_type(), effect.fields)
+        msg.header.stamp = stamp
+        self._send(names.robot_topic(effect.target, inbox), msg_type, msg)
+
+    def _publish_state(self, fields: dict | None = None) -> None:
+        msg = _fill(RobotState(), fields or self.agent.snapshot())
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.robot_id = self.robot_id
-        msg.robot_type = str(self.cfg.robot_type)
-        msg.capabilities = str(self.cfg.capabilities)
-        msg.cell = cell_msg(self.cell)
-        msg.busy = self.helper.committed is not None
-        msg.carrying = bool(self.carrying)
-        msg.status = self.status
-        msg.current_request_id = self.current_request
-        msg.task_specs = self.tasks
-        msg.plan = [cell_msg(c) for c in self.plan]
-        msg.plan_step = int(self.plan_step)
-        msg.pick_steps = [int(s) for s in self.pick_steps]
-        msg.place_steps = [int(s) for s in self.place_steps]
-        msg.plan_revision = int(self.plan_revision)
         self._state_pub.publish(msg)
-
-    def _adopt(self, path: Sequence[Cell], *, status: str, picks: Sequence[int] = (),
-               places: Sequence[int] = (), why: str) -> None:
-        """Make ``path`` the robot's plan (plan[0] is its current cell) and publish it."""
-        self._plan_token += 1
-        self.plan = [tuple(c) for c in path] or [self.cell]
-        self.plan_step = 0
-        self.pick_steps = list(picks)
-        self.place_steps = list(places)
-        self.plan_revision += 1
-        self.status = status
-        self._event("plan_adopted", why=why, revision=self.plan_revision, status=status,
-                    length=len(self.plan), picks=self.pick_steps, places=self.place_steps)
-        self._publish_state()
-
-    def _halt(self, why: str) -> None:
-        """Stop in the current cell (before re-planning from it)."""
-        self._adopt([self.cell], status=self.status, why=f"halt: {why}")
-
-    # ================================================================= events / logs
 
     def _event(self, kind: str, **data: Any) -> None:
         record = {"t": round(time.time(), 4), "robot": self.robot_id, "event": kind, **data}
@@ -448,12 +507,13 @@ class RobotNode(Node):
         if kind in ("llm", "llm_overruled"):
             short = {k: v for k, v in record.items() if k not in ("prompt", "grammar")}
             self.get_logger().info(json.dumps(short, default=str))
-        elif kind in ("no_feasible_offer", "backend_fallback", "planner_error"):
+        elif kind in ("no_feasible_offer", "backend_fallback", "planner_error", "dropped",
+                      "callback_error", "commitment_timeout", "helper_lost", "reauction"):
             self.get_logger().warning(line)
         else:
             self.get_logger().info(line)
         self._events_pub.publish(String(data=line))
-        path = str(self.cfg.event_log)
+        path = str(self.values["event_log"])
         if path:
             try:
                 with open(path, "a", encoding="utf-8") as fh:
@@ -465,650 +525,192 @@ class RobotNode(Node):
         """Called from the worker thread: hand the record to the executor thread."""
         record = dict(record)
         kind = record.pop("event", "llm")
-        self._results.put((None, lambda _r: self._event(kind, **record), None))
+        self._results.put(("log", kind, record))
         self._wake.trigger()
 
-    # ================================================================= async helpers
-
-    def _think(self, work: Callable[[], Any], then: Callable[[Any], None], what: str) -> None:
-        """Run reasoning: inline for the template backend, in the worker thread for the LLM."""
-        if self.reasoner.backend == "template":
-            then(work())
+    def _think(self, effect: Think) -> None:
+        """Reasoning: inline for the template backend, in the worker thread for the LLM."""
+        if getattr(self.agent.reasoner, "backend", "template") == "template":
+            try:
+                result, error = effect.work(), ""
+            except Exception as exc:  # noqa: BLE001 - reported as an event by the agent
+                result, error = None, repr(exc)
+            self._run(self.agent.on_thought(effect.token, result, error, _mono()))
             return
         epoch = self._epoch
 
         def done(fut: Future) -> None:
-            self._results.put((epoch, then, fut))
+            self._results.put(("thought", epoch, effect.token, fut))
             self._wake.trigger()
 
-        self._pool.submit(work).add_done_callback(done)
+        self._pool.submit(effect.work).add_done_callback(done)
 
     def _drain_results(self) -> None:
         while True:
             try:
-                epoch, then, fut = self._results.get_nowait()
+                item = self._results.get_nowait()
             except queue.Empty:
                 return
-            if fut is None:
-                then(None)
+            if item[0] == "log":
+                self._event(item[1], **item[2])
                 continue
-            if epoch != self._epoch:
+            _, epoch, token, fut = item
+            if epoch != self._epoch or fut.cancelled():
                 continue
             exc = fut.exception()
-            if exc is not None:
-                self.get_logger().error(f"reasoning failed: {exc!r}")
-                continue
-            then(fut.result())
+            result, error = (None, repr(exc)) if exc is not None else (fut.result(), "")
+            self._run(self.agent.on_thought(token, result, error, _mono()))
 
-    def _plan(self, *, start: Cell, spec: str, help_spec: str, regions: dict[str, list[Cell]],
-              then: Callable[[PlanOutcome | None, str], None], what: str,
-              _waiting_since: float | None = None) -> None:
-        """Call the planner service asynchronously; ``then(outcome, error)`` runs exactly once.
-
-        A planner not (yet) discovered is waited for up to PLANNER_WAIT seconds, polled by the
-        protocol tick, so a freshly started fleet does not decline for discovery lag.
-        """
-        if not self._planner.service_is_ready():
-            waited = _mono() - (_waiting_since if _waiting_since is not None else _mono())
-            if waited >= min(PLANNER_WAIT, float(self.cfg.planner_timeout)):
-                then(None, f"planner service {self.cfg.planner_service} is not available")
-                return
-            since = _mono() if _waiting_since is None else _waiting_since
-            self._after(0.2, lambda: self._plan(start=start, spec=spec, help_spec=help_spec,
-                                                regions=regions, then=then, what=what,
-                                                _waiting_since=since))
-            return
+    def _call_planner(self, effect: CallPlanner) -> None:
         request = PlanPath.Request()
         request.map_yaml = self.grid.to_yaml_text()
-        request.extra_regions = region_msgs(regions)
-        request.start = cell_msg(start)
-        request.spec = spec
-        request.help_spec = help_spec
-        request.horizon = int(self.cfg.horizon)
-        request.encoding = str(self.cfg.encoding)
-        request.time_limit = float(self.cfg.plan_time_limit)
-        call_id = next(self._call_ids)
-        epoch = self._epoch
-        sent = _mono()
+        request.extra_regions = regions_to_msgs(effect.regions)
+        request.start = cell_to_msg(effect.start)
+        request.spec = effect.spec
+        request.help_spec = effect.help_spec
+        request.horizon = int(self.values["horizon"])
+        request.encoding = str(self.values["encoding"])
+        request.time_limit = float(self.values["plan_time_limit"])
+        now = _mono()
+        call = _PendingCall(math.inf, None, request, now + effect.wait, effect.what, now)
+        self._calls[effect.token] = call
+        if not self._planner.service_is_ready() and effect.wait == math.inf:
+            self._event("waiting_for_planner", what=effect.what,
+                        service=str(self.values["planner_service"]))
+        self._start_call(effect.token, call)
 
-        def finish(outcome: PlanOutcome | None, error: str) -> None:
-            if self._calls.pop(call_id, None) is None or epoch != self._epoch:
-                return
-            self._event("planned", what=what, status=outcome.status if outcome else "none",
-                        error=error or (outcome.message if outcome else ""),
-                        seconds=round(_mono() - sent, 3),
-                        solve_seconds=outcome.solve_seconds if outcome else None)
-            then(outcome, error)
+    def _start_call(self, token: int, call: _PendingCall) -> None:
+        if not self._planner.service_is_ready():
+            return                                      # polled by the tick
+        call.deadline = _mono() + float(self.values["planner_timeout"])
+        call.future = self._planner.call_async(call.request)
+        epoch = self._epoch
 
         def on_response(fut: Future) -> None:
-            if fut.cancelled():
+            if fut.cancelled() or epoch != self._epoch:
                 return
             exc = fut.exception()
             if exc is not None:
-                finish(None, f"planner call failed: {exc}")
+                self._finish_call(token, None, f"planner call failed: {exc}")
             else:
-                finish(PlanOutcome.from_response(fut.result()), "")
+                r = fut.result()
+                self._finish_call(token, PlanOutcome(
+                    r.status, r.message, cells_from_msgs(r.path), int(r.makespan),
+                    int(r.orig_makespan), int(r.tau_help), int(r.tau_new),
+                    float(r.solve_seconds)), "")
 
-        future = self._planner.call_async(request)
-        self._calls[call_id] = _PendingCall(sent + float(self.cfg.planner_timeout), future, finish)
-        future.add_done_callback(on_response)
+        call.future.add_done_callback(self._guarded("planner", on_response))
 
-    def _after(self, delay: float, action: Callable[[], None]) -> None:
-        epoch = self._epoch
-
-        def guarded() -> None:
-            if epoch == self._epoch:
-                action()
-
-        self._scheduled.append((_mono() + delay, next(self._call_ids), guarded))
+    def _finish_call(self, token: int, outcome: PlanOutcome | None, error: str) -> None:
+        call = self._calls.pop(token, None)
+        if call is None:
+            return
+        self._event("planned", what=call.what, status=outcome.status if outcome else "none",
+                    error=error or (outcome.message if outcome else ""),
+                    seconds=round(_mono() - call.sent, 3),
+                    solve_seconds=outcome.solve_seconds if outcome else None)
+        self._run(self.agent.on_planner(token, outcome, error, _mono()))
 
     def _send(self, topic: str, msg_type: type, msg: Any) -> None:
         """Publish to another robot's inbox; hold it until the topic has a reader."""
         pub = self._publisher(topic, msg_type)
         if pub.get_subscription_count() > 0:
             pub.publish(msg)
-        else:
+        elif len(self._held) < MAX_HELD:
             self._held.append(_Held(_mono() + OUTBOX_HOLD, topic, msg))
+        else:
+            self._event("undeliverable", topic=topic, type=msg_type.__name__,
+                        request_id=getattr(msg, "request_id", ""), why="outbox full")
 
     def _publisher(self, topic: str, msg_type: type):
         pub = self._inbox_pubs.get(topic)
         if pub is None:
-            pub = self.create_publisher(msg_type, topic, PROTOCOL_QOS)
+            pub = self._make_publisher(msg_type, topic, PROTOCOL_QOS)
             self._inbox_pubs[topic] = pub
+        self._inbox_pubs.move_to_end(topic)
+        held = {h.topic for h in self._held}
+        while len(self._inbox_pubs) > MAX_INBOX_PUBLISHERS:
+            old = next((t for t in self._inbox_pubs if t not in held and t != topic), None)
+            if old is None:
+                break
+            self.destroy_publisher(self._inbox_pubs.pop(old))
         return pub
 
     def _flush_held(self, now: float) -> None:
         keep = []
         for held in self._held:
-            pub = self._inbox_pubs[held.topic]
-            if pub.get_subscription_count() > 0:
+            pub = self._inbox_pubs.get(held.topic)
+            if pub is not None and pub.get_subscription_count() > 0:
                 pub.publish(held.msg)
-            elif now < held.deadline:
+            elif pub is not None and now < held.deadline:
                 keep.append(held)
             else:
-                self._event("undeliverable", topic=held.topic,
-                            type=type(held.msg).__name__,
+                self._event("undeliverable", topic=held.topic, type=type(held.msg).__name__,
                             request_id=getattr(held.msg, "request_id", ""))
         self._held = keep
 
-    def _live_robots(self) -> set[str]:
+    def _live_robots(self) -> set[str] | None:
         """Robot ids of the help agents that currently listen to /help/requests."""
         try:
             infos = self.get_subscriptions_info_by_topic(names.HELP_REQUESTS)
         except Exception:  # noqa: BLE001 - graph queries fail during shutdown
-            return set(self._live)
+            return None
         ids = {i.node_namespace.strip("/") for i in infos if i.node_name == names.ROBOT_NODE_NAME}
-        return {r for r in ids if r and "/" not in r and r != self.robot_id}
-
-    def _refresh_graph(self, now: float) -> None:
-        live = self._live_robots()
-        gone = self._live - live
-        self._live = live
-        for robot in sorted(live):
-            self._publisher(names.robot_topic(robot, names.OFFERS), HelpOffer)
-            self._publisher(names.robot_topic(robot, names.ACKS), HelpAck)
-            self._publisher(names.robot_topic(robot, names.CONFIRMATIONS), HelpConfirmation)
-        for robot in sorted(gone):
-            self._event("robot_lost", robot_id=robot)
-            for session in list(self.sessions.values()):
-                self._apply(session, session.helper_lost(robot, now))
+        return {r for r in ids if names.is_valid_robot_id(r) and r != self.robot_id}
 
     def _tick(self) -> None:
         now = _mono()
         if now >= self._next_graph:
             self._next_graph = now + GRAPH_PERIOD
-            self._refresh_graph(now)
-        for call in list(self._calls.values()):
-            if now >= call.deadline:
+            live = self._live_robots()
+            if live is not None:
+                for robot in sorted(live - self.agent.live):
+                    self._publisher(names.robot_topic(robot, names.OFFERS), HelpOffer)
+                    self._publisher(names.robot_topic(robot, names.ACKS), HelpAck)
+                    self._publisher(names.robot_topic(robot, names.CONFIRMATIONS),
+                                    HelpConfirmation)
+                self._run(self.agent.on_peers(live, now))
+        for token, call in list(self._calls.items()):
+            if call.future is None:
+                if self._planner.service_is_ready():
+                    self._start_call(token, call)
+                elif now >= call.wait_until:
+                    self._finish_call(token, None, f"planner service "
+                                      f"{self.values['planner_service']} is not available")
+            elif now >= call.deadline:
                 self._planner.remove_pending_request(call.future)
-                call.finish(None, f"planner did not answer within {self.cfg.planner_timeout} s")
-        if self._scheduled:
-            due = sorted(s for s in self._scheduled if s[0] <= now)
-            self._scheduled = [s for s in self._scheduled if s[0] > now]
-            for _, _, action in due:
-                action()
-        for session in list(self.sessions.values()):
-            if session.active:
-                self._apply(session, session.tick(now))
+                self._finish_call(token, None, f"planner did not answer within "
+                                  f"{self.values['planner_timeout']} s")
+        self._run(self.agent.tick(now))
         if self._held:
             self._flush_held(now)
         self._drain_results()
 
-    # ================================================================= world
+    def _crash(self, delay: float) -> None:
+        """TEST ONLY: SIGKILL this process after ``delay`` (the last messages leave first)."""
+        def kill() -> None:
+            os.kill(os.getpid(), signal.SIGKILL)
 
-    def _on_world(self, msg: WorldState) -> None:
-        self._pallets = [msg_cell(c) for c in msg.pallets]
-        robots = {}
-        for r in msg.robots:
-            robots[r.robot_id] = r
-            if r.robot_id != self.robot_id:
-                continue
-            self.cell = msg_cell(r.cell)
-            self.carrying = bool(r.carrying)
-            if int(r.plan_revision) == self.plan_revision:
-                self.plan_step = int(r.plan_step)
-        self._world_robots = robots
-        self._check_help_done()
-
-    def _known_paths(self) -> list[list[Cell]]:
-        """Remaining paths of the other robots (from /world/state).
-
-        The helper's own plan is left out on purpose: the help plan replaces it.
-        """
-        paths = []
-        for rid, r in self._world_robots.items():
-            if rid != self.robot_id:
-                plan = [msg_cell(c) for c in r.plan]
-                paths.append(plan[int(r.plan_step):] or [msg_cell(r.cell)])
-        return paths
-
-    def _occupied(self) -> list[Cell]:
-        cells = list(self._pallets)
-        cells += [msg_cell(r.cell) for rid, r in self._world_robots.items()
-                  if rid != self.robot_id]
-        return cells
-
-    def _check_help_done(self) -> None:
-        if self._help_done is None or self.helper.committed is None:
-            return
-        request_id, step = self._help_done
-        if request_id != self.helper.committed or self.plan_step < step:
-            return
-        self._help_done = None
-        reply = self.helper.complete()
-        self._send_ack(reply)
-        self.status = "executing"
-        self.current_request = ""
-        self._event("help_completed", request_id=request_id)
-        self._publish_state()
-
-    # ================================================================= own tasks
-
-    def _plan_own(self, why: str, _waiting: bool = False) -> None:
-        """(Re-)plan the robot's own tasks from its current cell and adopt the plan.
-
-        Skipped while the robot holds a help commitment: the help plan already contains its
-        own tasks, and a late own plan must never replace it.
-        """
-        if self.helper.busy:
-            self._event("own_plan_skipped", why=why, request_id=self.helper.holder())
-            return
-        spec = planning.task_spec(self.tasks)
-        if not spec:
-            if len(self.plan) > 1 or self.status not in ("idle", "blocked"):
-                self._adopt([self.cell], status=self._rest_status("idle"), why=f"{why}: no tasks")
-            self._event("ready", why=why, revision=self.plan_revision, planned=False)
-            return
-        if not self._planner.service_is_ready():
-            if not _waiting:
-                self._event("waiting_for_planner", why=why,
-                            service=str(self.cfg.planner_service))
-            self._after(1.0, lambda: self._plan_own(why, _waiting=True))
-            return
-        token = self._plan_token
-        start = self.cell
-
-        def then(outcome: PlanOutcome | None, error: str) -> None:
-            if token != self._plan_token or self.helper.busy:
-                return                        # a help plan (or a halt) came first
-            if outcome is None or outcome.status != "optimal":
-                self._event("planner_error", what="own tasks", error=error or outcome.message,
-                            status=outcome.status if outcome else "none")
-                self._event("ready", why=why, revision=self.plan_revision, planned=False)
-                return
-            picks, places = planning.carry_steps(outcome.path, spec, self.grid.regions)
-            status = self._rest_status("executing" if len(outcome.path) > 1 else "idle")
-            self._adopt(outcome.path, status=status, picks=picks, places=places,
-                        why=f"{why}: own tasks")
-            self._event("ready", why=why, revision=self.plan_revision, planned=True)
-
-        self._plan(start=start, spec=spec, help_spec="", regions={}, then=then,
-                   what="own tasks")
-
-    # ================================================================= requester side
-
-    def _rest_status(self, status: str) -> str:
-        """``status``, unless the robot is blocked waiting for help or executing a help."""
-        if self._blocking_session() is not None:
-            return "blocked"
-        if self.helper.committed is not None:
-            return "helping"
-        return status
-
-    def _blocking_session(self) -> RequesterSession | None:
-        for session in self.sessions.values():
-            if session.phase not in (Phase.COMPLETED, Phase.CANCELLED):
-                return session
-        return None
-
-    def _on_conflict(self, msg: Conflict) -> None:
-        if msg.robot_id and msg.robot_id != self.robot_id:
-            self._event("ignored", what="conflict of another robot", robot_id=msg.robot_id)
-            return
-        key = msg.conflict_id or f"cell-{msg.cell.x}-{msg.cell.y}"
-        if key in self._conflicts_seen:
-            return                                  # the detector re-reports while it persists
-        self._conflicts_seen[key] = ""
-        conflict = ConflictInfo(key, msg.description, msg.object_type, msg_cell(msg.cell),
-                                int(msg.duration))
-        if not self.grid.is_free(conflict.cell):
-            self._event("ignored", what="conflict outside the free map", conflict_id=key,
-                        cell=list(conflict.cell))
-            return
-        self._event("conflict", conflict_id=key, cell=list(conflict.cell),
-                    description=msg.description, object_type=msg.object_type)
-        profile = self._profile()
-        self._think(lambda: self.reasoner.need_help(conflict, profile),
-                    lambda need: self._after_need(conflict, need), "need_help")
-
-    def _after_need(self, conflict: ConflictInfo, need) -> None:
-        self._event("need_help", conflict_id=conflict.conflict_id, needed=need.needed,
-                    required=list(need.required), reason=need.reason, source=need.source)
-        if not need.needed:
-            return
-        request_id = f"{self.robot_id}-{self._nonce}-{next(self._request_counter)}"
-        self._conflicts_seen[conflict.conflict_id] = request_id
-        now = _mono()
-        self._live = self._live_robots()
-        session = RequesterSession(request_id, self.robot_id, conflict.cell, now=now,
-                                   config=self._session_config(), expected_helpers=self._live,
-                                   distance=self.grid.distance)
-        msg = HelpRequest()
-        msg.request_id = request_id
-        msg.requester_id = self.robot_id
-        msg.attempt = 0
-        msg.description = need.description
-        msg.conflict_id = conflict.conflict_id
-        msg.conflict_description = conflict.description
-        msg.conflict_cell = cell_msg(conflict.cell)
-        msg.conflict_duration = int(conflict.duration)
-        msg.required_capabilities = list(need.required)
-        msg.requester_capabilities = str(self.cfg.capabilities)
-        msg.bidding_window = float(self.cfg.bidding_window)
-        self.sessions[request_id] = session
-        self._request_msgs[request_id] = msg
-        self.status = "blocked"
-        self.current_request = request_id
-        self._publish_state()
-        self._broadcast(msg, 0)
-        self._event("request", request_id=request_id, conflict_id=conflict.conflict_id,
-                    cell=list(conflict.cell), expected=sorted(session.expected),
-                    strategy=session.config.strategy.value, description=need.description)
-
-    def _broadcast(self, msg: HelpRequest, attempt: int) -> None:
-        msg.attempt = attempt
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._request_pub.publish(msg)
-
-    def _on_offer(self, msg: HelpOffer) -> None:
-        session = self.sessions.get(msg.request_id)
-        if session is None:
-            self._event("ignored", what="offer for an unknown request",
-                        request_id=msg.request_id, helper_id=msg.helper_id)
-            return
-        offer = Offer(helper_id=msg.helper_id, can_help=bool(msg.can_help),
-                      tau_help=int(msg.tau_help), tau_new=int(msg.tau_new),
-                      helper_cell=msg_cell(msg.helper_cell),
-                      distance_to_conflict=int(msg.distance_to_conflict),
-                      request_id=msg.request_id, decline_reason=msg.decline_reason, payload=msg)
-        self._apply(session, session.on_offer(offer, _mono()))
-
-    def _on_ack(self, msg: HelpAck) -> None:
-        session = self.sessions.get(msg.request_id)
-        if session is None:
-            self._event("ignored", what="ack for an unknown request", request_id=msg.request_id,
-                        helper_id=msg.helper_id)
-            return
-        self._apply(session, session.on_ack(msg.helper_id, msg.result, int(msg.sequence),
-                                            msg.reason, _mono(), request_id=msg.request_id))
-
-    def _apply(self, session: RequesterSession, actions: list) -> None:
-        """Carry out what the requester session decided."""
-        for action in actions:
-            if isinstance(action, SendConfirmation):
-                conf = HelpConfirmation()
-                conf.header.stamp = self.get_clock().now().to_msg()
-                conf.request_id = session.request_id
-                conf.requester_id = self.robot_id
-                conf.helper_id = action.helper_id
-                conf.decision = int(action.decision)
-                conf.strategy = action.strategy
-                conf.sequence = int(action.sequence)
-                conf.reason = action.reason
-                self._send(names.robot_topic(action.helper_id, names.CONFIRMATIONS),
-                           HelpConfirmation, conf)
-                self._event("confirmation", request_id=session.request_id,
-                            helper_id=action.helper_id, decision=action.decision.name,
-                            sequence=action.sequence, reason=action.reason)
-            elif isinstance(action, Rebroadcast):
-                msg = self._request_msgs.get(session.request_id)
-                if msg is not None:
-                    session.expected = self._live_robots()
-                    self._broadcast(msg, action.attempt)
-            elif isinstance(action, SessionEvent):
-                self._event(action.kind, request_id=session.request_id, text=action.text,
-                            **action.data)
-                if action.kind == "completed" and self.current_request == session.request_id:
-                    self.current_request = ""
-                    self.status = "executing" if len(self.plan) > 1 else "idle"
-                    self._publish_state()
-
-    # ================================================================= helper side
-
-    def _unavailable(self) -> str:
-        """Why this robot cannot take any help task now ('' when it can)."""
-        blocking = self._blocking_session()
-        if blocking is not None:
-            return f"blocked myself, waiting for help ({blocking.request_id})"
-        holder = self.helper.holder()
-        if holder is not None:
-            return f"busy: committed to {holder}"
-        if self.carrying:
-            return "carrying a load"
-        return ""
-
-    def _on_request(self, msg: HelpRequest) -> None:
-        if msg.requester_id == self.robot_id:
-            return
-        if not self.helper.is_new_request(msg.request_id, int(msg.attempt), msg.requester_id):
-            self._event("ignored", what="duplicate request", request_id=msg.request_id,
-                        attempt=int(msg.attempt), requester_id=msg.requester_id)
-            return
-        self.helper.reserve(msg.request_id, msg.requester_id, int(msg.attempt))
-        self._event("request_received", request_id=msg.request_id, attempt=int(msg.attempt),
-                    requester_id=msg.requester_id, cell=[msg.conflict_cell.x,
-                                                         msg.conflict_cell.y])
-        unavailable = self._unavailable()
-        if unavailable:
-            self._decline(msg, unavailable)
-            return
-        conflict_cell = msg_cell(msg.conflict_cell)
-        requester = self._world_robots.get(msg.requester_id)
-        try:
-            site = planning.help_site(
-                self.grid, conflict_cell, known_paths=self._known_paths(),
-                occupied=self._occupied(),
-                requester_cell=msg_cell(requester.cell) if requester is not None else None,
-                helper_cell=self.cell)
-        except ValueError as exc:
-            self._decline(msg, str(exc))
-            return
-        info = RequestInfo(msg.request_id, msg.requester_id, msg.description,
-                           msg.conflict_description, conflict_cell,
-                           tuple(msg.required_capabilities), msg.requester_capabilities)
-        distance = self.grid.distance(self.cell, conflict_cell)
-        profile = self._profile()
-        regions = sorted(self.grid.regions)
-
-        def work() -> tuple[HelpAnswer, HelpStl | None]:
-            answer = self.reasoner.can_help(info, profile, distance=distance, site=site)
-            if not answer.can_help:
-                return answer, None
-            return answer, self.reasoner.help_stl(info, answer, profile, site=site,
-                                                  regions=regions)
-
-        self._think(work, lambda result: self._after_can_help(msg, site, distance, *result),
-                    "can_help")
-
-    def _after_can_help(self, msg: HelpRequest, site: HelpSite, distance: int | None,
-                        answer: HelpAnswer, stl: HelpStl | None) -> None:
-        self._event("can_help", request_id=msg.request_id, can_help=answer.can_help,
-                    uses=list(answer.uses), reason=answer.reason, source=answer.source,
-                    help_stl=stl.text if stl else "", stl_source=stl.source if stl else "",
-                    stl_error=stl.error if stl else "")
-        if not answer.can_help or stl is None:
-            self._decline(msg, answer.reason or "cannot help", distance=distance)
-            return
-        if distance is None:
-            self._decline(msg, f"cannot reach the conflict cell {list(site.help_cell)}")
-            return
-        start = self.cell
-        spec = planning.planner_spec(self.tasks)
-        regions = planning.site_regions(site)
-
-        def planned(outcome: PlanOutcome | None, error: str, help_stl: str, source: str) -> None:
-            if outcome is None or outcome.status != "optimal":
-                status = outcome.status if outcome else "timeout"
-                why = error or f"plan {status}: {outcome.message}"
-                self._decline(msg, why, distance=distance,
-                              plan_status=PLAN_STATUS.get(status, HelpOffer.PLAN_ERROR),
-                              help_stl=help_stl, stl_source=source)
-                return
-            if source == "llm":
-                problem = planning.validate_help_path(outcome.path, site, self.grid)
-                if problem:
-                    self._event("stl_fallback", request_id=msg.request_id, llm_stl=help_stl,
-                                reason=problem, canonical=site.canonical_stl)
-                    self._plan(start=start, spec=spec, help_spec=site.canonical_stl,
-                               regions=regions, what="offer (canonical fallback)",
-                               then=lambda o, e: planned(o, e, site.canonical_stl,
-                                                         "template-fallback"))
-                    return
-            self._make_offer(msg, site, distance, answer, help_stl, source, start, outcome)
-
-        self._plan(start=start, spec=spec, help_spec=stl.text, regions=regions,
-                   what="offer", then=lambda o, e: planned(o, e, stl.text, stl.source))
-
-    def _make_offer(self, msg: HelpRequest, site: HelpSite, distance: int, answer: HelpAnswer,
-                    help_stl: str, source: str, start: Cell, outcome: PlanOutcome) -> None:
-        offer = HelpOffer()
-        offer.request_id = msg.request_id
-        offer.helper_id = self.robot_id
-        offer.can_help = True
-        offer.offer_text = answer.offer_text
-        offer.capabilities_used = list(answer.uses)
-        offer.helper_cell = cell_msg(start)
-        offer.distance_to_conflict = int(distance)
-        offer.help_stl = help_stl
-        offer.stl_source = source
-        offer.tau_help = int(outcome.tau_help)
-        offer.tau_new = int(outcome.tau_new)
-        offer.orig_makespan = int(outcome.orig_makespan)
-        offer.new_makespan = int(outcome.makespan)
-        offer.solve_seconds = float(outcome.solve_seconds)
-        offer.plan_status = HelpOffer.PLAN_OPTIMAL
-        offer.plan = [cell_msg(c) for c in outcome.path]
-        offer.help_regions = region_msgs(planning.site_regions(site))
-        payload = OfferedHelp(msg.request_id, msg.requester_id, start, site, help_stl, source,
-                              list(outcome.path), offer)
-        self.helper.record_answer(msg.request_id, msg.requester_id, int(msg.attempt), True,
-                                  payload)
-        delay = float(self.cfg.test_offer_delay)
-        if delay > 0:
-            self._after(delay, lambda: self._publish_offer(offer))
-        else:
-            self._publish_offer(offer)
-
-    def _publish_offer(self, offer: HelpOffer) -> None:
-        offer.header.stamp = self.get_clock().now().to_msg()
-        requester = self.helper.requester_of(offer.request_id) or offer.request_id
-        self._send(names.robot_topic(requester, names.OFFERS), HelpOffer, offer)
-        self._event("offer", request_id=offer.request_id, can_help=offer.can_help,
-                    tau_help=offer.tau_help, tau_new=offer.tau_new,
-                    distance=offer.distance_to_conflict, help_stl=offer.help_stl,
-                    stl_source=offer.stl_source, decline_reason=offer.decline_reason)
-        if offer.can_help and bool(self.cfg.test_crash_after_offer):
-            # dead from now on: nothing more is processed, the process is killed once the
-            # offer (and this event) had time to leave
-            self._crashing = True
-            self._event("test_crash", request_id=offer.request_id)
-            self._after(0.3, lambda: os.kill(os.getpid(), signal.SIGKILL))
-
-    def _decline(self, msg: HelpRequest, reason: str, *, distance: int | None = None,
-                 plan_status: int = HelpOffer.PLAN_NONE, help_stl: str = "",
-                 stl_source: str = "") -> None:
-        offer = HelpOffer()
-        offer.request_id = msg.request_id
-        offer.helper_id = self.robot_id
-        offer.can_help = False
-        offer.helper_cell = cell_msg(self.cell)
-        offer.distance_to_conflict = int(distance) if distance is not None else 0
-        offer.plan_status = plan_status
-        offer.help_stl = help_stl
-        offer.stl_source = stl_source
-        offer.decline_reason = reason
-        self.helper.record_answer(msg.request_id, msg.requester_id, int(msg.attempt), False)
-        self._publish_offer(offer)
-
-    def _on_confirmation(self, msg: HelpConfirmation) -> None:
-        if self._crashing:
-            return
-        if self._drop_confirmations > 0:
-            self._drop_confirmations -= 1
-            self._event("test_dropped_confirmation", request_id=msg.request_id,
-                        sequence=int(msg.sequence), decision=int(msg.decision))
-            return
-        reply = self.helper.on_confirmation(msg.request_id, msg.requester_id, msg.helper_id,
-                                            int(msg.decision), int(msg.sequence))
-        self._event("confirmation_received", request_id=msg.request_id,
-                    decision=Decision(int(msg.decision)).name if msg.decision in (1, 2, 3)
-                    else int(msg.decision), sequence=int(msg.sequence), reply=reply.kind.value,
-                    reason=reply.reason)
-        if reply.kind is Reply.IGNORE:
-            return
-        if reply.kind is Reply.ACK:
-            self._send_ack(reply)
-            if reply.released_commitment:
-                self._help_done = None
-                self.current_request = ""
-                self.status = "idle"
-                self._halt("help cancelled")
-                self._plan_own("help cancelled")
-            return
-        self._adopt_help(msg.request_id)
-
-    def _adopt_help(self, request_id: str) -> None:
-        payload: OfferedHelp | None = self.helper.payload(request_id)
-        if payload is None:
-            self._send_ack(self.helper.refuse(request_id, "the offer was forgotten"))
-            return
-        if payload.cell == self.cell:
-            self._commit_help(payload, payload.path)
-            return
-        # moved since the offer: stop here and re-plan the same help task from this cell
-        self._halt(f"re-plan for {request_id}")
-        start = self.cell
-
-        def then(outcome: PlanOutcome | None, error: str) -> None:
-            if self.helper.pending != request_id:
-                return                                # cancelled meanwhile
-            if outcome is None or outcome.status != "optimal":
-                why = error or f"re-plan {outcome.status}: {outcome.message}"
-                self._send_ack(self.helper.refuse(request_id, why))
-                self._plan_own("re-plan for help failed")
-                return
-            self._commit_help(payload, outcome.path)
-
-        self._plan(start=start, spec=planning.planner_spec(self.tasks),
-                   help_spec=payload.help_stl, regions=planning.site_regions(payload.site),
-                   then=then, what=f"re-plan for {request_id}")
-
-    def _commit_help(self, payload: OfferedHelp, path: list[Cell]) -> None:
-        own = planning.task_spec(self.tasks)
-        joint = f"({payload.help_stl}) & ({own})" if own else payload.help_stl
-        regions = dict(self.grid.regions)
-        regions.update(planning.site_regions(payload.site))
-        picks, places = planning.carry_steps(path, joint, regions)
-        done = planning.help_done_step(path, payload.site)
-        self.current_request = payload.request_id
-        reply = self.helper.commit(payload.request_id)
-        self._help_done = (payload.request_id, done) if done is not None else None
-        self._adopt(path, status="helping", picks=picks, places=places,
-                    why=f"help {payload.request_id}")
-        self._send_ack(reply)
-
-    def _send_ack(self, reply) -> None:
-        if reply.kind is not Reply.ACK or reply.result is None:
-            return
-        ack = HelpAck()
-        ack.header.stamp = self.get_clock().now().to_msg()
-        ack.request_id = reply.request_id
-        ack.helper_id = self.robot_id
-        ack.requester_id = reply.requester_id
-        ack.result = int(reply.result)
-        ack.sequence = int(reply.sequence)
-        ack.reason = reply.reason
-        if not reply.requester_id:
-            return
-        self._send(names.robot_topic(reply.requester_id, names.ACKS), HelpAck, ack)
-        self._event("ack", request_id=reply.request_id, result=reply.result.name,
-                    sequence=reply.sequence, reason=reply.reason)
-
-    # ================================================================= shutdown
+        self._crash_timer = self.create_timer(delay, kill, clock=self._steady)
 
     def shutdown(self) -> None:
-        """Withdraw awards, tell the fleet this robot is offline, stop the worker thread."""
-        for session in list(self.sessions.values()):
-            if session.active or session.phase is Phase.COMMITTED:
-                self._apply(session, session.cancel(f"{self.robot_id} shut down"))
-        self.status = "offline"
-        self._publish_state()
+        """Withdraw awards, give up a held help, tell the fleet this robot is offline."""
+        self._run(self.agent.shutdown(_mono()))
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point: spin one robot until SIGINT/SIGTERM, then shut down cleanly."""
+    """Entry point: spin one robot until SIGINT/SIGTERM, then shut down cleanly.
+
+    Why not ``help_common.node_main.spin_node``: with rclpy's signal handlers the context is
+    already invalid when its ``before_destroy`` runs, so the goodbye (CANCELs to helpers, FAILED
+    to a requester, the offline state) could not be published. This main installs its own
+    handlers (``SignalHandlerOptions.NO``), leaves the spin loop on a signal, says goodbye and
+    spins a little longer so that those messages leave.
+    """
     args = list(sys.argv if argv is None else argv)
+    test_faults = test_faults_enabled(args)
+    args = [a for a in args if a != TEST_FAULTS_ARG]
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = {"flag": False}
 
@@ -1120,7 +722,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     node = None
     try:
         try:
-            node = RobotNode()
+            node = RobotNode(test_faults=test_faults)
         except SystemExit as exc:
             print(f"robot_node: {exc}", file=sys.stderr)
             return 2

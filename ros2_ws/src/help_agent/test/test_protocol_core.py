@@ -130,7 +130,7 @@ def test_commit_rejects_every_other_offerer_and_ignores_duplicates():
     assert [(c.helper_id, c.decision) for c in confirmations(actions)] == [("f1", Decision.REJECT)]
     assert events(actions, "committed")[0].data["latency"] == pytest.approx(0.4)
     assert events(s.on_ack("f2", AckResult.COMMITTED, 1, "", 0.5), "ignored")
-    assert s.tick(100.0) == []                         # nothing left to re-send
+    assert s.tick(5.0) == []                           # nothing to re-send before the deadline
 
 
 def test_stale_and_duplicate_offers_are_ignored():

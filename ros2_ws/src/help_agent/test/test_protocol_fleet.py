@@ -2,6 +2,9 @@
 
 One fleet per module (start-up dominates the cost); every round resets the robots through
 ``~/reset`` and reconfigures them with set_parameters, as the Experiment-2 trial runner does.
+The robots run with the test flag (WAREHOUSE_HELP_TEST_FAULTS=1), so faults are injected over
+their ``~/test_faults`` topic; nothing waits a fixed time: every step waits for the event or
+message it needs, with a deadline. No robot may ever report a ``callback_error``.
 
 Fleet on the default 15x10 map, a pallet reported at x_c = (7, 4) in aisle 2:
 
@@ -13,7 +16,9 @@ Fleet on the default 15x10 map, a pallet reported at x_c = (7, 4) in aisle 2:
 
 from __future__ import annotations
 
+import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -23,10 +28,20 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from std_msgs.msg import String  # noqa: E402
+
 from help_agent import planning
 from help_agent.protocol import Offer, rank_offers  # noqa: E402
 from help_common import names  # noqa: E402
-from help_msgs.msg import HelpAck, HelpConfirmation, HelpOffer  # noqa: E402
+from help_msgs.msg import (  # noqa: E402
+    Conflict,
+    GridCell,
+    HelpAck,
+    HelpConfirmation,
+    HelpOffer,
+    HelpRequest,
+    WorldState,
+)
 from help_msgs.srv import PlanPath  # noqa: E402
 from stl_planner import planner as stl_plan  # noqa: E402
 from stl_planner.gridmap import GridMap, default_map_path  # noqa: E402
@@ -67,7 +82,8 @@ class Fleet:
     def __init__(self, tmp: Path) -> None:
         self.domain_id = 1 + os.getpid() % 100
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id),
-                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
+                        WAREHOUSE_HELP_TEST_FAULTS="1")
         self.tmp = tmp
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
@@ -76,6 +92,33 @@ class Fleet:
         for robot, params in ROBOTS.items():
             self.start_robot(robot, {**COMMON, **params})
         self.obs = FleetClient(ROBOTS, domain_id=self.domain_id, node_name="protocol_test")
+        self.fault_pubs = {r: self.obs.node.create_publisher(
+            String, f"/{r}/{names.ROBOT_NODE_NAME}/test_faults", 10) for r in ROBOTS}
+
+    def alive(self) -> list[str]:
+        return [r for r in ROBOTS if self.procs[r].poll() is None]
+
+    def faults(self, robot: str, **values) -> None:
+        """Inject test faults into ``robot`` and wait until it reports them."""
+        obs = self.obs
+        before = len(obs.robot_events(robot, "test_faults"))
+        pub = self.fault_pubs[robot]
+        obs.wait_for(lambda: pub.get_subscription_count() > 0, 20, f"{robot}'s fault topic")
+        pub.publish(String(data=json.dumps(values)))
+        obs.wait_for(lambda: len(obs.robot_events(robot, "test_faults")) > before, 10,
+                     f"{robot} to apply {values}")
+
+    def reset_live(self) -> None:
+        """``reset_all`` restricted to the robots still running."""
+        obs = self.obs
+        since = time.monotonic()
+        obs.reset(self.alive(), timeout=60)
+        obs.wait_ready(self.alive(), since=since, timeout=60)
+        obs.clear()
+
+    def callback_errors(self) -> list[dict]:
+        with self.obs.lock:
+            return [e for e in self.obs.events if e.get("event") == "callback_error"]
 
     def start(self, name: str, argv: list[str]) -> None:
         log = self.tmp / f"{name}.log"
@@ -117,8 +160,9 @@ def fleet(tmp_path_factory):
         f.obs.wait_for_robots(timeout=90)
         planner = f.obs.node.create_client(PlanPath, names.PLANNER_SERVICE)
         assert planner.wait_for_service(timeout_sec=60), "the planner node did not come up"
-        time.sleep(2.0)              # the robots' own graph views settle (early window close)
+        _wait_for_peers(f.obs, ROBOTS)   # each robot sees all others (early window close)
         yield f
+        assert f.callback_errors() == [], "a callback raised: a bug"
     except BaseException:
         print(f.tail())
         raise
@@ -141,6 +185,25 @@ def expected():
         assert result.status == "optimal", result.message
         out[robot] = result
     return {"grid": grid, "sites": sites, "plans": out}
+
+
+def _wait_for_peers(obs, robots) -> None:
+    """Until every robot sees every other one in its graph view.
+
+    Events are volatile, so a ``peers`` event sent before this client subscribed is lost: a
+    reset makes each robot report its current view (``reset`` carries ``peers``), and later
+    changes come as ``peers`` events."""
+    obs.reset(list(robots), timeout=60)
+
+    def settled() -> bool:
+        for robot in robots:
+            seen = [e for e in obs.robot_events(robot) if e.get("event") in ("reset", "peers")]
+            view = seen[-1].get("peers", seen[-1].get("live")) if seen else None
+            if view is None or set(view) != set(robots) - {robot}:
+                return False
+        return True
+
+    obs.wait_for(settled, 60, "every robot to see the whole fleet")
 
 
 def _offers_as_protocol(answers: dict[str, HelpOffer], arrival: list[str]) -> list[Offer]:
@@ -214,17 +277,33 @@ def test_closest_awards_the_nearest_helper(fleet, expected):
 
 
 def test_first_awards_the_first_feasible_offer(fleet, expected):
+    """The arrival order is produced by gating: every forklift holds its offer until the test
+    releases it, in an order that is neither the optimal nor the closest one."""
     obs = fleet.obs
-    # make the arrival order deterministic: forklift_1 answers late, forklift_3 later still
-    obs.set_params("forklift_1", test_offer_delay=2.0)
-    obs.set_params("forklift_3", test_offer_delay=4.0)
+    order = ["forklift_2", "forklift_3", "forklift_1"]
+    obs.reset_all()
+    for robot in HELPERS:
+        fleet.faults(robot, hold_offers=True)
     try:
-        request, ack, answers, arrival = _round(fleet, "first", "c-first")
+        obs.set_params(REQUESTER, strategy="first")
+        obs.raise_conflict(REQUESTER, "c-first", X_C)
+        rid = obs.request_of(REQUESTER).request_id
+        obs.wait_for(lambda: all(any(e.get("request_id") == rid
+                                     for e in obs.robot_events(r, "test_offer_held"))
+                                 for r in HELPERS), 60, "every forklift to hold its offer")
+        for robot in order:
+            fleet.faults(robot, hold_offers=False)
+            obs.wait_for(lambda robot=robot: robot in obs.answers(rid), 10, f"{robot}'s offer")
     finally:
-        obs.set_params("forklift_1", test_offer_delay=0.0)
-        obs.set_params("forklift_3", test_offer_delay=0.0)
+        for robot in HELPERS:
+            fleet.faults(robot, hold_offers=False)
+    request = obs.request_of(REQUESTER)
+    ack = obs.committed(rid)
+    obs.wait_for(lambda: len(obs.answers(rid)) == len(ROBOTS) - 1, 30, "every answer")
+    answers, arrival = obs.answers(rid), obs.arrival_order(rid)
+    assert [a for a in arrival if a in HELPERS] == order
     winner = _check_round(fleet, expected, "first", request, ack, answers, arrival)
-    assert winner == "forklift_2" == [a for a in arrival if a in HELPERS][0]
+    assert winner == "forklift_2"
 
 
 def test_duplicate_request_is_ignored(fleet, expected):
@@ -238,7 +317,13 @@ def test_duplicate_request_is_ignored(fleet, expected):
                              and e.get("what") == "duplicate request"
                              and e.get("request_id") == request.request_id) >= len(ROBOTS) - 1,
                  10, "every robot to ignore the duplicate")
-    time.sleep(0.5)
+    # a robot that took the duplicate for new would have logged a second request_received in
+    # the same callback, before planning any second answer
+    for robot in ROBOTS:
+        if robot != REQUESTER:
+            received = [e for e in obs.robot_events(robot, "request_received")
+                        if e.get("request_id") == request.request_id]
+            assert len(received) == 1, (robot, received)
     with obs.lock:
         assert len([o for _, o in obs.offers if o.request_id == request.request_id]) == n_offers
     assert len(obs.answers(request.request_id)) == count
@@ -250,7 +335,7 @@ def test_lost_confirmation_is_resent_until_acknowledged(fleet, expected):
     costs = {r: expected["plans"][r].tau_help + expected["plans"][r].tau_new for r in HELPERS}
     winner = min(sorted(costs), key=costs.get)
     obs.reset_all()
-    obs.set_params(winner, test_drop_confirmations=1)
+    fleet.faults(winner, drop_confirmations=1)
     obs.set_params(REQUESTER, strategy="optimal")
     obs.raise_conflict(REQUESTER, "c-lost", X_C)
     rid = obs.request_of(REQUESTER).request_id
@@ -260,7 +345,7 @@ def test_lost_confirmation_is_resent_until_acknowledged(fleet, expected):
     assert [c.sequence for c in accepts][:2] == [0, 1]  # the first was dropped, then re-sent
     assert ack.sequence >= 1                            # the ack answers a re-send
     assert obs.robot_events(winner, "test_dropped_confirmation")
-    obs.set_params(winner, test_drop_confirmations=0)
+    fleet.faults(winner, drop_confirmations=0)
 
 
 def test_two_conflicts_at_once_never_commit_a_robot_twice(fleet, expected):
@@ -274,7 +359,14 @@ def test_two_conflicts_at_once_never_commit_a_robot_twice(fleet, expected):
     rid_b = obs.request_of("mobile_2").request_id
     ack_a, ack_b = obs.committed(rid_a), obs.committed(rid_b)
     assert ack_a.helper_id != ack_b.helper_id
-    time.sleep(1.0)                                     # late REFUSED/COMMITTED acks
+    # every ACCEPT sent so far has been answered (late REFUSED/COMMITTED acks are in)
+    def all_answered() -> bool:
+        accepts = {(c.request_id, c.helper_id, c.sequence) for _, c in obs.confirmations
+                   if c.decision == HelpConfirmation.ACCEPT}
+        answered = {(a.request_id, a.helper_id, a.sequence) for _, a in obs.acks}
+        return accepts <= answered
+
+    obs.wait_for(all_answered, 20, "an ack to every ACCEPT")
     with obs.lock:
         committed = [(a.helper_id, a.request_id) for _, a in obs.acks
                      if a.result == HelpAck.COMMITTED]
@@ -297,14 +389,60 @@ def test_two_conflicts_at_once_never_commit_a_robot_twice(fleet, expected):
     assert not obs.answers(rid_b)["mobile_1"].can_help
 
 
+def test_malformed_flood_kills_no_robot(fleet, expected):
+    """The two observations of issue #11 and a flood of malformed messages on every protocol
+    topic: every robot drops and counts them, stays up, and still serves a request."""
+    obs = fleet.obs
+    obs.reset_all()
+    node = obs.node
+    req_pub = node.create_publisher(HelpRequest, names.HELP_REQUESTS, 50)
+    conf_pub = node.create_publisher(
+        HelpConfirmation, names.robot_topic("forklift_1", names.CONFIRMATIONS), 50)
+    offer_pub = node.create_publisher(HelpOffer, names.robot_topic(REQUESTER, names.OFFERS), 50)
+    ack_pub = node.create_publisher(HelpAck, names.robot_topic(REQUESTER, names.ACKS), 50)
+    conflict_pub = node.create_publisher(
+        Conflict, names.robot_topic("forklift_2", names.CONFLICTS), 10)
+    world_pub = node.create_publisher(WorldState, names.WORLD_STATE, 10)
+    pubs = [req_pub, conf_pub, offer_pub, ack_pub, conflict_pub]
+    obs.wait_for(lambda: all(p.get_subscription_count() > 0 for p in pubs), 20,
+                 "the robots to subscribe the flood's topics")
+    req_pub.publish(HelpRequest(request_id="r-1", requester_id="x/y"))
+    conf_pub.publish(HelpConfirmation(request_id="r-1", requester_id=REQUESTER,
+                                      helper_id="forklift_1"))          # decision 0
+    for i in range(60):
+        req_pub.publish(HelpRequest(request_id=f"flood-{i}", requester_id="mobile_9",
+                                    conflict_cell=GridCell(x=10**6, y=-5)))
+        conf_pub.publish(HelpConfirmation(request_id="r-1", requester_id=REQUESTER,
+                                          helper_id="forklift_1", decision=1,
+                                          sequence=2**32 - 1))
+        offer_pub.publish(HelpOffer(request_id="r-1", helper_id="forklift_9", can_help=True,
+                                    tau_help=-100, helper_cell=GridCell(x=1, y=1)))
+        ack_pub.publish(HelpAck(request_id="r-1", helper_id="forklift_1",
+                                requester_id=REQUESTER, result=99))
+        conflict_pub.publish(Conflict(conflict_id="c/../x", cell=GridCell(x=3, y=3)))
+        world_pub.publish(WorldState(pallets=[GridCell(x=-1, y=99)]))
+    obs.wait_for(lambda: all(obs.robot_events(r, "dropped") for r in ROBOTS), 30,
+                 "every robot to report dropped messages")
+    assert fleet.alive() == list(ROBOTS)
+    first = obs.robot_events("forklift_1", "dropped")
+    assert any("not a valid id" in e["reason"] for e in first)
+    assert any("decision" in e["reason"] for e in first)
+    # and the fleet still works
+    request, ack, answers, arrival = _round(fleet, "optimal", "c-after-flood")
+    assert ack.helper_id == "forklift_1"
+    assert fleet.alive() == list(ROBOTS) and fleet.callback_errors() == []
+    for pub in [*pubs, world_pub]:
+        node.destroy_publisher(pub)
+
+
 def test_helper_killed_after_offering_goes_to_the_next_best(fleet, expected):
-    """Last test of the module: it kills the best helper."""
+    """Kills the best helper (the tests after it run without forklift_1)."""
     obs = fleet.obs
     costs = {r: expected["plans"][r].tau_help + expected["plans"][r].tau_new for r in HELPERS}
     ranked = sorted(sorted(costs), key=costs.get)
     best, runner_up = ranked[0], ranked[1]
     obs.reset_all()
-    obs.set_params(best, test_crash_after_offer=True)
+    fleet.faults(best, crash_after_offer=True)
     obs.set_params(REQUESTER, strategy="optimal")
     obs.raise_conflict(REQUESTER, "c-crash", X_C)
     rid = obs.request_of(REQUESTER).request_id
@@ -318,3 +456,36 @@ def test_helper_killed_after_offering_goes_to_the_next_best(fleet, expected):
         assert any(c.decision == HelpConfirmation.CANCEL for c in to_dead)
     assert any(e.get("event") in ("helper_timeout", "helper_lost")
                for e in obs.robot_events(REQUESTER))
+
+
+def test_helper_killed_after_commit_leads_to_a_reauction(fleet, expected):
+    """Last test of the module: SIGKILL the committed helper right after its COMMITTED ack;
+    the requester re-auctions (attempt 1, the dead one excluded) and another forklift
+    commits."""
+    obs = fleet.obs
+    assert fleet.procs["forklift_1"].poll() is not None     # killed by the previous test
+    fleet.reset_live()
+    obs.set_params(REQUESTER, strategy="optimal")
+    obs.raise_conflict(REQUESTER, "c-kill-commit", X_C)
+    rid = obs.request_of(REQUESTER).request_id
+    first = obs.committed(rid)
+    victim = first.helper_id
+    assert victim == "forklift_3"                  # the best of forklift_2 (30), forklift_3 (24)
+    fleet.procs[victim].send_signal(signal.SIGKILL)
+    assert fleet.procs[victim].wait(timeout=10) == -9
+    reauction = obs.wait_for(lambda: obs.robot_events(REQUESTER, "reauction"), 30,
+                             "the re-auction")[0]
+    assert reauction["attempt"] == 1 and victim in reauction["excluded"]
+    assert any(e.get("committed") for e in obs.robot_events(REQUESTER, "helper_lost"))
+    second = obs.wait_for(lambda: next((a for a in obs.acks_of(rid, HelpAck.COMMITTED)
+                                        if a.helper_id != victim), None), 90,
+                          "a COMMITTED ack from another forklift")
+    assert second.helper_id == "forklift_2"
+    retry = [m for _, m in obs.requests if m.request_id == rid and m.attempt == 1]
+    assert retry, "the re-auction re-broadcasts the request with attempt 1"
+    offers = [o for _, o in obs.offers if o.request_id == rid and o.attempt == 1]
+    assert {o.helper_id for o in offers} == {"forklift_2", "mobile_2"}
+    state = obs.wait_for(lambda: obs.states["forklift_2"] if obs.states["forklift_2"].busy
+                         else None, 10, "forklift_2 busy")
+    assert state.current_request_id == rid
+    assert obs.states[REQUESTER].status == "blocked"

@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -24,6 +23,21 @@ ROBOTS = {
                   "-p", "max_attempts:=2", "-p", "retry_delay:=0.5", "-p", "bidding_window:=8.0"],
     "np_forklift": ["-p", "start_cell:=[0,9]", "-p", "planner_service:=/no_planner/plan_path"],
 }
+
+
+def _wait_for_peers(client, robots) -> None:
+    """Until each robot sees the other (a reset reports the view; changes come as events)."""
+    client.reset(list(robots), timeout=60)
+
+    def settled() -> bool:
+        for robot in robots:
+            seen = [e for e in client.robot_events(robot) if e.get("event") in ("reset", "peers")]
+            view = seen[-1].get("peers", seen[-1].get("live")) if seen else None
+            if view is None or set(view) != set(robots) - {robot}:
+                return False
+        return True
+
+    client.wait_for(settled, 60, "each robot to see the other")
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +54,9 @@ def client(tmp_path_factory):
     c = FleetClient(ROBOTS, domain_id=domain, node_name="no_planner_test")
     try:
         c.wait_for_robots(timeout=60)
-        time.sleep(1.5)
+        _wait_for_peers(c, ROBOTS)
         yield c
+        assert not [e for e in c.events if e.get("event") == "callback_error"]
     finally:
         c.close()
         for proc in procs.values():
