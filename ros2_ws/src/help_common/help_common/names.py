@@ -18,14 +18,22 @@ PLANNER_NODE_NAME = "planner"
 PLANNER_SERVICE_RELATIVE = "plan_path"    # inside the planner namespace
 PLANNER_SERVICE = f"/{PLANNER_NAMESPACE}/{PLANNER_SERVICE_RELATIVE}"   # help_msgs/srv/PlanPath
 
+# Shared language model (help_agent.llm_node, one per fleet)
+LLM_NAMESPACE = "llm"
+LLM_NODE_NAME = "llm_node"
+LLM_SERVICE = f"/{LLM_NAMESPACE}/generate"         # help_msgs/srv/Generate
+LLM_DIAGNOSTICS = f"/{LLM_NAMESPACE}/diagnostics"  # std_msgs/String, JSON queue/latency stats
+
 # Simulator (node /warehouse_sim)
 SIMULATOR_NODE_NAME = "warehouse_sim"
 SIM_RESET_SERVICE = "~/reset"             # std_srvs/Trigger, relative to the simulator node
 SIM_STEP_SERVICE = "~/step"               # std_srvs/Trigger
 SIM_PAUSE_SERVICE = "~/pause"             # std_srvs/SetBool
+SIM_CONTROL_SERVICE = "~/control"         # help_msgs/srv/Control, signed by the operator
 SIM_RESET = f"/{SIMULATOR_NODE_NAME}/reset"
 SIM_STEP = f"/{SIMULATOR_NODE_NAME}/step"
 SIM_PAUSE = f"/{SIMULATOR_NODE_NAME}/pause"
+SIM_CONTROL = f"/{SIMULATOR_NODE_NAME}/control"
 
 # Conflict detector (one per robot, inside the robot's namespace)
 DETECTOR_NODE_NAME = "conflict_detector"

@@ -19,6 +19,7 @@ callback.
 
 from __future__ import annotations
 
+import json
 import os
 import threading
 import time
@@ -34,6 +35,8 @@ from help_common.keystore import Keystore, KeystoreError
 ENV_MODE = "HELP_AUTH_MODE"
 ENV_KEYSTORE = "HELP_KEYSTORE"
 LOG_EVERY_S = 60.0
+#: Node-private topic with the node's drop counters (std_msgs/String, JSON), when auth is on.
+DROPS_TOPIC = "~/auth_drops"
 
 #: Who may sign each message type, from the message itself (receivers with more context -- a
 #: robot's own conflicts topic, the simulator's per-robot state topics -- pass their own).
@@ -97,6 +100,11 @@ class DropStats:
         with self._lock:
             return sum(self.by_reason.values())
 
+    def snapshot(self) -> dict[str, Any]:
+        with self._lock:
+            return {"accepted": self.accepted, "dropped": sum(self.by_reason.values()),
+                    "by_reason": dict(self.by_reason), "by_signer": dict(self.by_signer)}
+
 
 @dataclass
 class AuthContext:
@@ -143,7 +151,27 @@ def auth_from_node(node, signer_id: str | None) -> AuthContext:
     if ctx.mode != "off":
         node.get_logger().info(
             f"auth {ctx.mode}: signing as {signer_id or '-'}, keystore {path}")
+        publish_drop_stats(node, ctx.stats)
     return ctx
+
+
+def publish_drop_stats(node, stats: DropStats, period_s: float = 1.0):
+    """Publish ``stats`` as JSON on ``~/auth_drops`` (latched) whenever the drop count
+    changed, at most every ``period_s``: the operator's (and the tests') view of rejections."""
+    from std_msgs.msg import String
+
+    from help_common.qos import STATE_QOS
+
+    pub = node.create_publisher(String, DROPS_TOPIC, STATE_QOS)
+    last = {"dropped": -1}
+
+    def tick() -> None:
+        snap = stats.snapshot()
+        if snap["dropped"] != last["dropped"]:
+            last["dropped"] = snap["dropped"]
+            pub.publish(String(data=json.dumps(snap, sort_keys=True)))
+
+    return node.create_timer(period_s, tick)
 
 
 class SignedPublisher:

@@ -6,6 +6,9 @@ Start it in the robot's namespace (``--ros-args -r __ns:=/mobile_1``). It subscr
 has one). The backend (``backend``: ``opencv`` default, or ``vlm`` with ``model_dir``) looks at
 each frame; :class:`~warehouse_sim.conflict_tracker.ConflictTracker` turns detections into one
 Conflict per blockage, published on ``conflicts`` (relative, reliable, depth 10).
+
+Authentication (``auth_mode``/``keystore``, see help_common.secure_io): the detector signs its
+conflicts as ``<robot>.detector`` and takes /world/state only from the simulator's key.
 """
 
 from __future__ import annotations
@@ -17,10 +20,15 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from help_common import names
+from help_common import auth, names
 from help_common.convert import cell_from_msg, cell_to_msg, cells_from_msgs
 from help_common.node_main import spin_node
 from help_common.qos import CAMERA_QOS, CONFLICT_QOS, WORLD_QOS
+from help_common.secure_io import (
+    auth_from_node,
+    make_signed_publisher,
+    make_verified_subscription,
+)
 from help_msgs.msg import Conflict, WorldState
 from warehouse_sim.camera import CameraGeometry
 from warehouse_sim.conflict_tracker import ConflictTracker
@@ -62,6 +70,7 @@ class DetectorNode(Node):
                 "conflict_detector: start it in a robot's namespace (-r __ns:=/<robot>) or set "
                 f"robot_id; got namespace '{self.get_namespace()}'")
         self.robot_id = robot_id
+        self.auth = auth_from_node(self, auth.detector_id(robot_id))
         self.geometry = CameraGeometry(
             mount_height=self._p("camera.mount_height"),
             mount_back=self._p("camera.mount_back"),
@@ -80,8 +89,11 @@ class DetectorNode(Node):
         self._wakeup = threading.Condition()
         self._stop = False
 
-        self.conflict_pub = self.create_publisher(Conflict, names.CONFLICTS, CONFLICT_QOS)
-        self.create_subscription(WorldState, names.WORLD_STATE, self._on_world, WORLD_QOS)
+        self.conflict_pub = make_signed_publisher(self, Conflict, names.CONFLICTS, CONFLICT_QOS,
+                                                  self.auth.signer)
+        make_verified_subscription(self, WorldState, names.WORLD_STATE, self._on_world,
+                                   WORLD_QOS, self.auth.verifier, mode=self.auth.mode,
+                                   stats=self.auth.stats)
         self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_info,
                                  CAMERA_QOS)
         self.create_subscription(Image, names.CAMERA_IMAGE, self._on_image,

@@ -19,14 +19,26 @@ Services
   ~/reset (std_srvs/Trigger): back to step 0 of the loaded scenario.
   ~/step (std_srvs/Trigger): advance exactly one step (the way to drive it with autostart false).
   ~/pause (std_srvs/SetBool): true pauses the step timer, false resumes it.
+  ~/control (help_msgs/srv/Control): the same commands plus scenario loading, signed by one of
+      ``control_signers`` (default: the fleet's ``operator`` key).
 Run-time scenario loading: set the parameter ``scenario_yaml`` to a scenario's YAML text (or
 ``scenario_file`` to a path) with set_parameters; it is validated, loaded and the world reset
 to step 0 at once; a bad scenario is refused with the reason in the SetParameters result.
+
+Authentication (``auth_mode`` and ``keystore``, read-only, defaults from $HELP_AUTH_MODE and
+$HELP_KEYSTORE; see the README's Security section): with ``warn`` or ``enforce`` the simulator
+signs /world/state as ``warehouse_sim`` (one signature over the whole message; the RobotStates
+inside are the simulator's own account of the robots and carry no signature of their own) and
+checks that /<robot>/state is signed by that robot. With ``enforce`` it drops what fails, the
+unsigned services (~/reset, ~/step, ~/pause) are not offered and every parameter is read-only:
+only a signed ~/control request changes the world from outside. ``map_file`` is read-only in
+every mode.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
@@ -37,16 +49,27 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import SetBool, Trigger
 
-from help_common import names
+from help_common import auth, names
 from help_common.convert import cell_from_msg, cell_to_msg, cells_from_msgs
 from help_common.node_main import spin_node
 from help_common.qos import CAMERA_QOS, CLOCK_QOS, STATE_QOS, WORLD_QOS
+from help_common.secure_io import (
+    auth_from_node,
+    make_signed_publisher,
+    make_verified_subscription,
+)
 from help_msgs.msg import RobotState, WorldState
+from help_msgs.srv import Control
 from warehouse_sim.camera import CameraGeometry, render_robot_view
 from warehouse_sim.scenario import Scenario, ScenarioError, Simulation, load_gridmap
 from warehouse_sim.world import WorldError
 
 _STRING_ARRAY = ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY)
+_READ_ONLY = ParameterDescriptor(read_only=True)
+#: With auth on, the world state is re-published (re-signed) when it has not been for this long,
+#: so that the transient-local sample a late joiner gets is always within the receivers' age
+#: window (help_common.auth, 30 s by default).
+_WORLD_REFRESH_S = 10.0
 
 
 def sim_time(step: int, step_period: float) -> Time:
@@ -59,7 +82,10 @@ class SimNode(Node):
     def __init__(self) -> None:
         super().__init__(names.SIMULATOR_NODE_NAME)
         defaults = CameraGeometry()
-        self.declare_parameter("map_file", "")
+        self.auth = auth_from_node(self, auth.SIMULATOR_ID)
+        self.declare_parameter("control_signers", [auth.OPERATOR_ID],
+                               ParameterDescriptor(read_only=True))
+        self.declare_parameter("map_file", "", _READ_ONLY)
         self.declare_parameter("step_period", 0.2)
         self.declare_parameter("autostart", True)
         self.declare_parameter("scenario_file", "")
@@ -88,9 +114,11 @@ class SimNode(Node):
         self._last_state: dict[str, RobotState] = {}
         self._spawn: dict[str, RobotState] = {}     # robots added from their state messages
         self._rejected: set[tuple[str, int]] = set()
+        self._last_world = time.monotonic()
 
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS)
-        self.world_pub = self.create_publisher(WorldState, names.WORLD_STATE, WORLD_QOS)
+        self.world_pub = make_signed_publisher(self, WorldState, names.WORLD_STATE, WORLD_QOS,
+                                               self.auth.signer)
 
         gridmap_path = self._p("map_file") or None
         try:
@@ -101,10 +129,15 @@ class SimNode(Node):
         except (ScenarioError, WorldError, OSError, ValueError) as exc:
             raise SystemExit(f"warehouse_sim: {exc}") from None
 
-        self.create_service(Trigger, names.SIM_RESET_SERVICE, self._on_reset)
-        self.create_service(Trigger, names.SIM_STEP_SERVICE, self._on_step)
-        self.create_service(SetBool, names.SIM_PAUSE_SERVICE, self._on_pause)
+        if not self.auth.enforcing:
+            self.create_service(Trigger, names.SIM_RESET_SERVICE, self._on_reset)
+            self.create_service(Trigger, names.SIM_STEP_SERVICE, self._on_step)
+            self.create_service(SetBool, names.SIM_PAUSE_SERVICE, self._on_pause)
+        self.create_service(Control, names.SIM_CONTROL_SERVICE, self._on_control)
+        self._control_name = self.resolve_service_name(names.SIM_CONTROL_SERVICE)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        if self.auth.mode != "off":
+            self.create_timer(1.0, self._refresh_world)
 
         self._sync_robot_io()
         self._timer = self.create_timer(self.step_period, self._on_timer)
@@ -141,6 +174,10 @@ class SimNode(Node):
         return load_gridmap(path) if path is not None else self.default_gridmap
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        if self.auth.enforcing:
+            return SetParametersResult(
+                successful=False, reason="parameters are read-only in auth mode enforce; "
+                "use the signed ~/control service (README, Security)")
         by_name = {p.name: p.value for p in params}
         if "scenario_yaml" in by_name or "scenario_file" in by_name:
             # The parameter being set wins; clearing it falls back to the other one.
@@ -148,20 +185,9 @@ class SimNode(Node):
             path = by_name.get("scenario_file", self._p("scenario_file"))
             if by_name.get("scenario_file") and "scenario_yaml" not in by_name:
                 text = ""
-            try:
-                scenario = self._scenario_from_params(text, path)
-                gridmap = self._gridmap_for(scenario)
-                with self._lock:
-                    self.sim.load(scenario, gridmap)
-                    self._spawn.clear()
-                    self._last_state.clear()
-                    self._rejected.clear()
-            except (ScenarioError, WorldError, OSError, ValueError) as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-            self.get_logger().info(
-                f"loaded scenario '{scenario.name}' with robots {sorted(self.sim.world.robots)}")
-            self._sync_robot_io()
-            self._publish_all()
+            error = self._load_scenario(text, path)
+            if error:
+                return SetParametersResult(successful=False, reason=error)
         if "step_period" in by_name:
             period = float(by_name["step_period"])
             if period <= 0:
@@ -173,6 +199,60 @@ class SimNode(Node):
         if "robots" in by_name:
             self._sync_robot_io(extra=[str(v) for v in (by_name["robots"] or [])])
         return SetParametersResult(successful=True)
+
+    def _load_scenario(self, text: str, path: str) -> str:
+        """Load a scenario (YAML text, else a file) and reset to step 0; '' or the error."""
+        try:
+            scenario = self._scenario_from_params(text, path)
+            gridmap = self._gridmap_for(scenario)
+            with self._lock:
+                self.sim.load(scenario, gridmap)
+                self._spawn.clear()
+                self._last_state.clear()
+                self._rejected.clear()
+        except (ScenarioError, WorldError, OSError, ValueError) as exc:
+            return str(exc)
+        self.get_logger().info(
+            f"loaded scenario '{scenario.name}' with robots {sorted(self.sim.world.robots)}")
+        self._sync_robot_io()
+        self._publish_all()
+        return ""
+
+    def _on_control(self, request: Control.Request, response: Control.Response
+                    ) -> Control.Response:
+        """The signed way to drive the simulator (the only one in auth mode enforce)."""
+        if self.auth.mode != "off" and self.auth.verifier is not None:
+            try:
+                allowed = [str(s) for s in self._p("control_signers")]
+                verdict = self.auth.verifier.verify(request, self._control_name, allowed)
+            except Exception as exc:  # noqa: BLE001 - a malformed request must not kill us
+                verdict = auth.Verdict(False, "malformed", detail=str(exc))
+            if not verdict.ok:
+                if self.auth.stats.count(verdict):
+                    self.get_logger().warning(
+                        f"control request from {verdict.signer or 'an unsigned caller'} "
+                        f"{'refused' if self.auth.enforcing else 'accepted (auth warn)'}: "
+                        f"{verdict.reason} {verdict.detail}".rstrip())
+                if self.auth.enforcing:
+                    response.success = False
+                    response.message = f"not authorised: {verdict.reason}"
+                    return response
+        command = int(request.command)
+        if command == Control.Request.RESET:
+            return self._on_reset(Trigger.Request(), response)
+        if command == Control.Request.STEP:
+            return self._on_step(Trigger.Request(), response)
+        if command in (Control.Request.PAUSE, Control.Request.RESUME):
+            return self._on_pause(SetBool.Request(data=command == Control.Request.PAUSE),
+                                  response)
+        if command == Control.Request.LOAD_SCENARIO:
+            error = self._load_scenario(str(request.argument), "")
+            response.success = not error
+            response.message = error or f"loaded scenario '{self.sim.scenario.name}'"
+            return response
+        response.success = False
+        response.message = f"unknown command {command}"
+        return response
 
     # ----------------------------------------------------------------- robots
     def _sync_robot_io(self, extra: list[str] | None = None) -> None:
@@ -199,8 +279,10 @@ class SimNode(Node):
         except ValueError as exc:
             self.get_logger().warning(f"ignoring robot id: {exc}")
             return
-        self._robot_subs[robot_id] = self.create_subscription(
-            RobotState, topic, lambda msg, rid=robot_id: self._on_robot_state(rid, msg), STATE_QOS)
+        self._robot_subs[robot_id] = make_verified_subscription(
+            self, RobotState, topic, lambda msg, rid=robot_id: self._on_robot_state(rid, msg),
+            STATE_QOS, self.auth.verifier, claimed_id=lambda _msg, rid=robot_id: rid,
+            mode=self.auth.mode, stats=self.auth.stats)
 
     def _discover(self) -> None:
         if not self._p("discover_robots"):
@@ -306,6 +388,10 @@ class SimNode(Node):
         if self._p("publish_camera") and self.sim.step_count % every == 0:
             self._publish_cameras(stamp)
 
+    def _refresh_world(self) -> None:
+        if time.monotonic() - self._last_world >= _WORLD_REFRESH_S:
+            self._publish_world()
+
     def _publish_world(self, stamp: Time | None = None) -> None:
         with self._lock:
             world = self.sim.world
@@ -319,7 +405,8 @@ class SimNode(Node):
                 msg.pallets.append(cell_to_msg(pallet.cell))
             for robot_id in sorted(world.robots):
                 msg.robots.append(self._robot_msg(robot_id, msg.header.stamp))
-        self.world_pub.publish(msg)
+            self._last_world = time.monotonic()
+            self.world_pub.publish(msg)
 
     def _robot_msg(self, robot_id: str, stamp: Time) -> RobotState:
         robot = self.sim.world.robots[robot_id]
