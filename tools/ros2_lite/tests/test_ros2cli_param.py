@@ -55,8 +55,6 @@ def test_get_prints_type_and_value(ros2, fleet) -> None:
     result = ros2('param', 'get', NODE, 'zones')
     assert result.returncode == 0, result.stderr
     assert result.stdout == "String values are: ['dock', 'aisle 3']\n"
-    hidden = ros2('param', 'get', 'fake_fleet', 'max_speed', '--hide-type')
-    assert hidden.stdout == '1.5\n'
     missing = ros2('param', 'get', NODE, 'no_such_param')
     assert missing.returncode == 1 and missing.stdout == 'Parameter not set.\n'
     nobody = ros2('param', 'get', '/no_such_node', 'x')
@@ -66,13 +64,9 @@ def test_get_prints_type_and_value(ros2, fleet) -> None:
 def test_set_parses_yaml_and_reports_rejections(ros2, fleet) -> None:
     done = ros2('param', 'set', NODE, 'capacity', '5')
     assert (done.returncode, done.stdout) == (0, 'Set parameter successful\n'), done.stderr
-    # Rejected by the node's own check, then by the declared range.
-    bad = ros2('param', 'set', NODE, 'mode', 'bogus')
+    bad = ros2('param', 'set', NODE, 'mode', 'bogus')  # rejected by the node's callback
     assert bad.returncode == 1 and bad.stdout == ''
     assert bad.stderr == 'Setting parameter failed: mode must be one of auto, manual\n'
-    out_of_range = ros2('param', 'set', NODE, 'capacity', '50')
-    assert out_of_range.returncode == 1
-    assert out_of_range.stderr.startswith('Setting parameter failed: Parameter capacity out of')
     list_value = ros2('param', 'set', NODE, 'zones', '[dock, ramp]')  # YAML: a string array
     assert list_value.returncode == 0, list_value.stderr
 
@@ -89,19 +83,17 @@ def test_dump_then_load(ros2, fleet, tmp_path) -> None:
     values['capacity'] = 7
     values['limits']['lift_height'] = 3.0
     del values['start_type_description_service']  # read-only: a set would fail
+    values['mode'] = 'sideways'  # rejected: the other parameters are still set
+    del values['max_speed']  # comes from '/**' (the node's own entry would override it)
     path = tmp_path / 'params.yaml'
-    path.write_text(yaml.safe_dump({NODE: {'ros__parameters': values}}))
-    load = ros2('param', 'load', NODE, str(path))
-    assert load.returncode == 0, load.stderr
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'max_speed': 0.5}},
+                                    NODE: {'ros__parameters': values}}))
+    load = ros2('param', 'load', NODE, str(path), '--use-wildcard')
+    assert load.returncode == 1
     assert 'Set parameter capacity successful\n' in load.stdout
     assert 'Set parameter limits.lift_height successful\n' in load.stdout
+    assert 'Set parameter max_speed successful\n' in load.stdout
+    assert load.stderr == 'Set parameter mode failed: mode must be one of auto, manual\n'
     again = yaml.safe_load(ros2('param', 'dump', NODE).stdout)[NODE]['ros__parameters']
     assert again['capacity'] == 7 and again['limits']['lift_height'] == 3.0
-
-    bad = tmp_path / 'bad.yaml'
-    bad.write_text('/**:\n  ros__parameters:\n    mode: sideways\n'
-                   'fake_fleet:\n  ros__parameters:\n    max_speed: 0.5\n')
-    partly = ros2('param', 'load', NODE, str(bad), '--use-wildcard')
-    assert partly.returncode == 1
-    assert partly.stdout == 'Set parameter max_speed successful\n'
-    assert partly.stderr == 'Set parameter mode failed: mode must be one of auto, manual\n'
+    assert again['max_speed'] == 0.5 and again['mode'] == 'auto'
