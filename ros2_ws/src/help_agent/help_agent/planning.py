@@ -11,7 +11,11 @@ one-cell-wide passage (so the dropped pallet does not block the next robot) and 
 helper off from x_c (``pnp`` must reach the pick before the place region). When the
 requester's cell is known the task also keeps the helper off it until the pallet is placed
 (``~requester_site U drop_site``): the requester stands in front of the pallet and does not
-move, so a path through it could never be executed.
+move, so a path through it could never be executed. Once the pallet is down, the helper never
+drives back onto the drop site (``~drop_site U (G(drop_site) | (drop_site U G(~drop_site)))``:
+at most one stay there): the pallet it set down blocks that cell, and a plan through it would
+stall in the simulator while its tau_new promised otherwise (found by Experiment 2's execution
+check, issue #14).
 """
 
 from __future__ import annotations
@@ -26,6 +30,9 @@ Cell = tuple[int, int]
 HELP_REGION = "help_site"
 DROP_REGION = "drop_site"
 REQUESTER_REGION = "requester_site"
+#: After setting the pallet down the helper stays off the drop site (see the module docstring).
+KEEP_OFF_DROP = (f"(~{DROP_REGION} U (G({DROP_REGION}) | "
+                 f"({DROP_REGION} U G(~{DROP_REGION}))))")
 
 
 def task_spec(tasks: Sequence[str]) -> str:
@@ -117,6 +124,7 @@ def help_site(grid, conflict_cell: Cell, *, known_paths: Iterable[Sequence[Cell]
     stl = f"pnp({HELP_REGION}, {DROP_REGION})"
     if requester_cell is not None and tuple(requester_cell) != xc:
         stl += f" & (~{REQUESTER_REGION} U {DROP_REGION})"
+    stl += f" & {KEEP_OFF_DROP}"
     return HelpSite(HELP_REGION, xc, DROP_REGION, drop, stl,
                     tuple(requester_cell) if requester_cell is not None else None)
 

@@ -58,12 +58,12 @@ def test_drop_site_never_cuts_the_helper_off_from_the_pallet(grid):
 
 def test_help_site_builds_a_parsable_canonical_task(grid):
     site = planning.help_site(grid, (7, 4))
-    assert site.canonical_stl == "pnp(help_site, drop_site)"
+    assert site.canonical_stl == f"pnp(help_site, drop_site) & {planning.KEEP_OFF_DROP}"
     assert (site.help_cell, site.drop_cell, site.requester_cell) == ((7, 4), (6, 1), None)
     with_requester = planning.help_site(grid, (7, 4), requester_cell=(7, 3),
                                         known_paths=[[(7, 8), (8, 8)]])
     assert with_requester.canonical_stl == (
-        "pnp(help_site, drop_site) & (~requester_site U drop_site)")
+        f"pnp(help_site, drop_site) & (~requester_site U drop_site) & {planning.KEEP_OFF_DROP}")
     assert with_requester.drop_cell == (6, 8)          # (7,8) is on a known path
     regions = planning.site_regions(with_requester)
     assert regions == {"help_site": [(7, 4)], "drop_site": [(6, 8)],
