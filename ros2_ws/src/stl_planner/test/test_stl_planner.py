@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import random
+import time
 
 import pytest
 
@@ -87,11 +88,29 @@ def test_bad_input_is_a_readable_status(kwargs, status, fragment):
     assert r.path == [] and r.objective is None
 
 
-def test_time_limit_gives_timeout():
+@pytest.mark.parametrize("encoding", ["compact", "general"])
+def test_time_limit_gives_timeout(monkeypatch, encoding):
+    """An injected slow solver (it uses up every limit it is given and ends as HiGHS does at
+    its time limit, without a solution) makes the timeout deterministic: no race against
+    the real HiGHS's speed."""
+    from stl_planner.encodings import milp
+
+    limits: list[float] = []
+
+    def slow_highs(_model, time_limit, *_args, **_kwargs):
+        limits.append(time_limit)
+        time.sleep(time_limit)
+        return milp.SolveOutcome("timeout", None, time_limit,
+                                 f"time limit of {time_limit:g} s reached")
+
+    monkeypatch.setattr(milp, "_solve_highspy", slow_highs)
+    monkeypatch.setattr(milp, "_solve_appsi", slow_highs)
     inst = make_instance(9, WAREHOUSE)
-    r = plan(inst.grid, inst.start, str(inst.orig), help_spec=str(inst.help), encoding="general",
-             time_limit=0.02)
-    assert r.status == "timeout"
+    r = plan(inst.grid, inst.start, str(inst.orig), help_spec=str(inst.help),
+             encoding=encoding, time_limit=0.2)
+    assert r.status == "timeout", r.message
+    assert r.path == [] and r.objective is None
+    assert all(0 < limit <= 0.2 for limit in limits), limits   # the limit reaches HiGHS
 
 
 def test_monitor_disagreement_is_reported_as_internal_error(monkeypatch):
