@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -179,6 +180,11 @@ class Experiment:
             fleet_spec(n_forklifts, llm_backend=llm_backend, bidding_window=bidding_window,
                        horizon=horizon, map_file=str(base_map)), "experiment2")
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED="1")
+        # fleet security (issue #12): every process gets the auth mode and the keystore (made
+        # once, in OUT/keys); the runner drives the simulator with the operator key
+        fleet.auth = os.environ.get("HELP_AUTH_MODE") or None
+        env.update(fleet_launch.security_env(fleet, keystore_dir=out_dir / "keys"))
+        self.keystore = env.get("HELP_KEYSTORE", "") if env["HELP_AUTH_MODE"] != "off" else ""
         self.robot_ids = [r["id"] for r in fleet.robots]
         self.processes = FleetProcesses(
             fleet_launch.processes(fleet, python=sys.executable,
@@ -200,22 +206,23 @@ class Experiment:
              "-p", "backend:=opencv"], "robot_node")
 
     def _connect(self) -> None:
-        from rcl_interfaces.srv import SetParameters
-        from std_srvs.srv import Trigger
-
+        from help_common.auth import OPERATOR_ID
+        from help_common.keystore import Keystore
         from help_common.qos import STATE_QOS
         from help_msgs.msg import WorldState
+        from help_msgs.srv import Control
         from warehouse_experiments.harness.fleet_client import FleetClient
 
+        self._operator = Keystore(self.keystore).load_signer(OPERATOR_ID) if self.keystore \
+            else None
         self.client = FleetClient(self.robot_ids, domain_id=self.domain_id,
-                                  node_name="exp2_runner")
+                                  node_name="exp2_runner", signer=self._operator)
         node = self.client.node
         self.world: Any = None
         node.create_subscription(WorldState, names.WORLD_STATE, self._on_world, STATE_QOS)
-        self._step = node.create_client(Trigger, "/warehouse_sim/step")
-        self._sim_params = node.create_client(SetParameters, "/warehouse_sim/set_parameters")
+        self._control = node.create_client(Control, names.SIM_CONTROL)
         deadline = time.monotonic() + 90.0
-        for client in (self._step, self._sim_params):
+        for client in (self._control,):
             while not client.wait_for_service(timeout_sec=1.0):
                 self._check_alive()
                 if time.monotonic() > deadline:
@@ -241,21 +248,26 @@ class Experiment:
 
     # ------------------------------------------------------------------ simulator
 
-    def _load_scenario(self, text: str) -> None:
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
+    def _sim_control(self, command: int, argument: str = ""):
+        """The simulator's ~/control service, signed with the operator key when auth is on."""
+        from help_msgs.srv import Control
 
-        request = SetParameters.Request()
-        request.parameters.append(Parameter("scenario_yaml", value=text).to_parameter_msg())
-        result = self.client.call(self._sim_params, request, timeout=20.0)
-        if not all(r.successful for r in result.results):
-            reasons = "; ".join(r.reason for r in result.results)
-            raise TrialError(f"the simulator refused the scenario: {reasons}")
+        request = Control.Request(command=command, argument=argument)
+        if self._operator is not None:
+            self._operator.sign(request, names.SIM_CONTROL)
+        return self.client.call(self._control, request, timeout=20.0)
+
+    def _load_scenario(self, text: str) -> None:
+        from help_msgs.srv import Control
+
+        response = self._sim_control(Control.Request.LOAD_SCENARIO, text)
+        if not response.success:
+            raise TrialError(f"the simulator refused the scenario: {response.message}")
 
     def _sim_step(self) -> int:
-        from std_srvs.srv import Trigger
+        from help_msgs.srv import Control
 
-        response = self.client.call(self._step, Trigger.Request(), timeout=20.0)
+        response = self._sim_control(Control.Request.STEP)
         if not response.success:
             raise TrialError(f"simulator step failed: {response.message}")
         if self.step_pause:
@@ -535,6 +547,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     from tqdm import tqdm
 
+    def on_term(signum, frame) -> None:  # noqa: ARG001
+        raise KeyboardInterrupt  # stop the fleet and summarise, as on Ctrl-C
+
+    signal.signal(signal.SIGTERM, on_term)
     grid = GridMap.load(default_map_path())
     interrupted = False
     results: list[dict] = []
