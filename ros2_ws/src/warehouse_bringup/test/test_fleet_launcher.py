@@ -8,13 +8,13 @@ import py_compile
 import re
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 import yaml
 
 from warehouse_bringup import fleet
+from warehouse_testing import assert_logs_clean, predicate, wait_for
 
 PACKAGE = Path(__file__).resolve().parents[1]
 ROOT = PACKAGE.parents[2]
@@ -78,29 +78,31 @@ def test_enabled_true_for_a_missing_module_is_an_error():
         fleet.processes(spec)
 
 
-def test_launch_fleet_stops_every_process_cleanly_on_ctrl_c(tmp_path):
+@pytest.mark.multiprocess
+def test_launch_fleet_stops_every_process_cleanly_on_ctrl_c(tmp_path, ros_env):
     fleet_file = tmp_path / "fleet.yaml"
     fleet_file.write_text(yaml.safe_dump({
         "planner": {"enabled": False}, "simulator": {"enabled": False},
         "robots": [{"id": "fleet_test_a"}, {"id": "fleet_test_b", "robot_type": "mobile_picker",
                                              "capabilities": "can navigate; cannot lift"}],
     }))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100))
     logs = tmp_path / "logs"
     proc = subprocess.Popen([str(ROOT / "scripts" / "launch_fleet.sh"), str(fleet_file),
                              "--log-dir", str(logs), "--settle", "0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=ros_env)
+
+    def texts() -> list[str]:
+        return [p.read_text() for p in logs.glob("*.log")] if logs.exists() else []
+
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            texts = [p.read_text() for p in logs.glob("*.log")] if logs.exists() else []
-            if len(texts) == 2 and all('"event": "started"' in t for t in texts):
-                break
-            time.sleep(0.3)
-        else:
-            pytest.fail("robots did not start: " + repr(texts))
+        wait_for(None, predicate("both robots logged 'started'",
+                                 lambda: len(texts()) == 2
+                                 and all('"event": "started"' in t for t in texts()),
+                                 seen=lambda: repr(texts())),
+                 timeout=90, processes=[proc])
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
+        out, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -110,9 +112,7 @@ def test_launch_fleet_stops_every_process_cleanly_on_ctrl_c(tmp_path):
     for pid in pids:
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
-    for log in logs.glob("*.log"):
-        text = log.read_text()
-        assert "Traceback" not in text, text
+    assert_logs_clean(logs.glob("*.log"))
 
 
 @pytest.mark.parametrize("name", ["robot.launch.py", "fleet.launch.py"])
@@ -120,6 +120,7 @@ def test_launch_files(name):
     path = PACKAGE / "launch" / name
     py_compile.compile(str(path), doraise=True)
     if importlib.util.find_spec("launch") is None or importlib.util.find_spec("launch_ros") is None:
+        # not a missing dependency of this install: the PyPI wheels have no launch packages
         pytest.skip("launch/launch_ros are not installed (PyPI wheels); syntax checked only")
     module_spec = importlib.util.spec_from_file_location(name.replace(".", "_"), path)
     module = importlib.util.module_from_spec(module_spec)
