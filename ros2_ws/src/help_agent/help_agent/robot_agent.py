@@ -53,6 +53,8 @@ from help_common.types import Cell, Offer
 
 #: Finished requester sessions kept (to answer late acks and duplicates), oldest evicted.
 MAX_FINISHED_SESSIONS = 32
+#: Open requests at most (a flood of conflict reports cannot open sessions without bound).
+MAX_OPEN_REQUESTS = 8
 #: Conflict ids remembered (the detector re-reports a persisting conflict under its id).
 MAX_CONFLICTS = 256
 #: Answered requests the helper remembers.
@@ -450,6 +452,9 @@ class RobotAgent:
         if key in self._conflicts_seen:
             self._conflicts_seen.move_to_end(key)
             return self._drain()                  # the detector re-reports while it persists
+        if sum(1 for r in self.requests.values() if r.session.active) >= MAX_OPEN_REQUESTS:
+            self._log("ignored", what="too many open requests", conflict_id=key)
+            return self._drain()
         self._remember_conflict(key, "")
         conflict = ConflictInfo(key, c.description, c.object_type, tuple(c.cell),
                                 int(c.duration))
@@ -552,7 +557,7 @@ class RobotAgent:
                 self._apply(req, req.session.cancel(reason))
 
     def _evict_sessions(self) -> None:
-        finished = [rid for rid, r in self.requests.items() if not r.session.blocking]
+        finished = [rid for rid, r in self.requests.items() if not r.session.active]
         while len(finished) > MAX_FINISHED_SESSIONS:
             del self.requests[finished.pop(0)]
 

@@ -356,3 +356,182 @@ def test_two_requesters_racing_for_one_helper_get_one_commit():
     assert commits == 1
     assert sessions["ra"].phase is Phase.COMMITTED
     assert sessions["rb"].phase is Phase.FAILED
+
+
+# ------------------------------------------------------------------ lifecycle and bounds
+
+
+def _committed_session(**cfg) -> RequesterSession:
+    config = SessionConfig(bidding_window=1.0, step_period=0.5, commit_margin=2.0, **cfg)
+    s = RequesterSession("r1", "picker", X_C, now=0.0, config=config,
+                         expected_helpers=["f1", "f2"])
+    s.on_offer(offer("f1", 4, 1), 0.1)
+    s.on_offer(offer("f2", 6, 2), 0.2)           # window closes early: f1 awarded (seq 0)
+    s.on_ack("f1", AckResult.COMMITTED, 0, "", 0.3)
+    assert s.phase is Phase.COMMITTED
+    return s
+
+
+def test_resend_interval_is_capped_by_max_ack_wait():
+    s = RequesterSession("r1", "picker", X_C, now=0.0, expected_helpers=["f1"],
+                         config=SessionConfig(bidding_window=1.0, ack_timeout=1.0, backoff=10.0,
+                                              max_ack_wait=2.0, max_resends=5))
+    s.on_offer(offer("f1"), 0.0)
+    waits, now = [], 0.0
+    for _ in range(4):
+        nxt = s.next_deadline()
+        waits.append(nxt - now)
+        now = nxt
+        assert confirmations(s.tick(now))[0].decision is Decision.ACCEPT
+    assert waits == [1.0, 2.0, 2.0, 2.0]         # 1, then 10 and 100 capped at 2
+
+
+def test_commitment_deadline_reauctions_without_the_silent_helper():
+    s = _committed_session()
+    assert s.next_deadline() == pytest.approx(0.3 + 4 * 0.5 + 2.0)
+    assert s.tick(4.0) == []
+    s.on_progress("f1", 4.0)                      # seen moving: the deadline moves on
+    assert s.next_deadline() == pytest.approx(4.0 + 4.0)
+    actions = s.tick(8.0)
+    assert events(actions, "commitment_timeout")
+    assert [(c.helper_id, c.decision) for c in confirmations(actions)] == [("f1", Decision.CANCEL)]
+    assert Rebroadcast(1) in actions and s.attempt == 1 and s.phase is Phase.COLLECTING
+    assert "f1" in s.excluded
+    s.on_offer(Offer("f1", True, 1, 1, request_id="r1", attempt=1), 8.1)
+    s.on_offer(Offer("f2", True, 6, 2, request_id="r1", attempt=1), 8.2)
+    awarded = confirmations(s.tick(20.0))
+    assert [(c.helper_id, c.decision) for c in awarded] == [("f2", Decision.ACCEPT)]
+
+
+def test_helper_lost_after_commit_reauctions_and_is_eligible_once_seen_again():
+    s = _committed_session()
+    actions = s.helper_lost("f1", 1.0)
+    assert events(actions, "helper_lost")[0].data["committed"] is True
+    assert Rebroadcast(1) in actions and s.excluded == {"f1"}
+    s.update_expected(["f1", "f2"], 1.5)          # f1 is back in the graph
+    assert s.excluded == set()
+
+
+def test_failed_ack_is_closed_and_reauctions_completed_is_closed_every_time():
+    s = _committed_session()
+    actions = s.on_ack("f1", AckResult.FAILED, 0, "reset", 1.0)
+    assert [(c.helper_id, c.decision) for c in confirmations(actions)] == [("f1", Decision.CLOSE)]
+    assert events(actions, "helper_failed") and s.attempt == 1
+    s2 = _committed_session()
+    first = s2.on_ack("f1", AckResult.COMPLETED, 0, "", 1.0)
+    assert s2.phase is Phase.COMPLETED and events(first, "completed")
+    again = s2.on_ack("f1", AckResult.COMPLETED, 0, "", 1.5)     # the CLOSE was lost
+    assert [c.decision for c in confirmations(again)] == [Decision.CLOSE]
+    assert not events(again, "completed")
+
+
+def test_reauctions_are_bounded():
+    s = _committed_session(max_reauctions=1)
+    s.helper_lost("f1", 1.0)
+    s.on_offer(Offer("f2", True, 6, 2, request_id="r1", attempt=1), 1.1)
+    s.tick(10.0)
+    seq = [c for c in s.tick(10.0)]
+    assert seq == [] and s.awardee == "f2"
+    s.on_ack("f2", AckResult.COMMITTED, 1, "", 10.1)
+    actions = s.helper_lost("f2", 11.0)
+    assert s.phase is Phase.FAILED and events(actions, "no_feasible_offer")
+
+
+def test_offer_for_an_older_attempt_is_ignored():
+    s = _committed_session()
+    s.helper_lost("f1", 1.0)
+    late = s.on_offer(offer("f2"), 1.1)          # attempt 0, late
+    assert events(late, "ignored") and "f2" not in s.offers
+
+
+def test_ack_for_a_never_sent_sequence_is_ignored():
+    s = _committed_session()
+    assert events(s.on_ack("f1", AckResult.COMPLETED, 99, "", 1.0), "ignored")
+    assert s.phase is Phase.COMMITTED
+
+
+def test_negative_prices_never_win():
+    ranked = rank_offers([offer("a", -50, 0), offer("b", 5, 5)], "optimal", X_C)
+    assert [o.helper_id for o in ranked] == ["b"]
+
+
+def test_sequence_window_rejects_a_forged_jump_and_keeps_genuine_ones():
+    h = HelperState("f1")
+    h.record_answer("r1", "picker", 0, True)
+    jump = h.on_confirmation("r1", "picker", "f1", Decision.ACCEPT, 2**32 - 1)
+    assert jump.kind is Reply.IGNORE and "window" in jump.reason
+    assert h.on_confirmation("r1", "picker", "f1", Decision.ACCEPT, 0).kind is Reply.ADOPT
+
+
+def test_accept_rechecks_availability():
+    h = HelperState("f1")
+    h.record_answer("r1", "picker", 0, True)
+    reply = h.on_confirmation("r1", "picker", "f1", Decision.ACCEPT, 0,
+                              unavailable="blocked myself")
+    assert reply.result is AckResult.REFUSED and "blocked" in reply.reason and not h.busy
+
+
+def test_completed_job_is_never_readopted_and_completed_is_resent_until_close():
+    h = HelperState("f1")
+    h.record_answer("r1", "picker", 0, True)
+    h.on_confirmation("r1", "picker", "f1", Decision.ACCEPT, 0)
+    h.commit("r1")
+    done = h.complete(now=10.0)
+    assert done.result is AckResult.COMPLETED and not h.busy
+    late = h.on_confirmation("r1", "picker", "f1", Decision.ACCEPT, 1)
+    assert late.kind is Reply.ACK and late.result is AckResult.COMPLETED and not h.busy
+    resend, _ = h.tick(10.0 + h.final_config.interval)
+    assert [r.result for r in resend] == [AckResult.COMPLETED]
+    h.on_confirmation("r1", "picker", "f1", Decision.CLOSE, 2)
+    assert h.tick(1000.0) == ([], []) and h.unclosed == []
+
+
+def test_unclosed_finals_are_given_up_after_max_sends():
+    h = HelperState("f1")
+    h.record_answer("r1", "picker", 0, True)
+    h.on_confirmation("r1", "picker", "f1", Decision.ACCEPT, 0)
+    h.commit("r1")
+    h.complete(now=0.0)
+    sends, gave_up = 1, []
+    for t in range(1, 200):
+        due, gave_up = h.tick(float(t))
+        sends += len(due)
+        if gave_up:
+            break
+    assert sends == h.final_config.max_sends and gave_up[0].request_id == "r1"
+
+
+def test_fail_and_requester_loss_release_the_commitment():
+    h = HelperState("f1")
+    h.record_answer("r1", "picker", 0, True)
+    h.on_confirmation("r1", "picker", "f1", Decision.ACCEPT, 0)
+    h.commit("r1")
+    failed = h.fail("reset", now=0.0)
+    assert failed.result is AckResult.FAILED and not h.busy and h.unclosed == ["r1"]
+    h.record_answer("r2", "other", 0, True)
+    h.on_confirmation("r2", "other", "f1", Decision.ACCEPT, 0)
+    h.commit("r2")
+    assert h.release_if_requester("somebody") is None and h.busy
+    assert h.release_if_requester("other") == "r2" and not h.busy
+
+
+def test_answer_memory_is_bounded_and_never_evicts_the_commitment():
+    h = HelperState("f1", memory=5)
+    h.record_answer("held", "picker", 0, True)
+    h.on_confirmation("held", "picker", "f1", Decision.ACCEPT, 0)
+    h.commit("held")
+    for i in range(20):
+        h.record_answer(f"r{i}", "picker", 0, False)
+    assert len(h) == 5
+    assert h.requester_of("held") == "picker"        # the committed answer survived
+    assert h.is_new_request("r0", 0, "picker")       # an old one was evicted
+    assert not h.is_new_request("r19", 0, "picker")
+
+
+def test_release_all_forgets_every_answer():
+    h = HelperState("f1")
+    h.record_answer("r1", "picker", 0, True)
+    h.release_all()
+    assert len(h) == 0 and h.is_new_request("r1", 0, "picker")
+    assert h.on_confirmation("r1", "picker", "f1", Decision.ACCEPT, 0).result is \
+        AckResult.REFUSED
