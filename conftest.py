@@ -28,7 +28,7 @@ def _testing():
 
 @pytest.fixture(scope="module")
 def ros_domain() -> Iterator[int]:
-    """A ROS domain id (1..101) no other test process on this machine uses meanwhile."""
+    """A ROS domain id (50..101, the test block) no other test process on this machine uses meanwhile."""
     lease = _testing().allocate()
     try:
         yield lease.domain_id

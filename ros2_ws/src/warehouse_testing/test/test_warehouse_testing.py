@@ -32,7 +32,7 @@ from warehouse_testing import (
 def test_leases_are_exclusive_and_in_the_safe_range(tmp_path):
     leases = [domains.allocate(tmp_path) for _ in range(5)]
     ids = [lease.domain_id for lease in leases]
-    assert len(set(ids)) == 5 and all(1 <= i <= 101 for i in ids)
+    assert len(set(ids)) == 5 and all(50 <= i <= 101 for i in ids)   # the project's test block
     leases[0].release()
     leases[0].release()                      # idempotent
     again = domains.allocate(tmp_path)
@@ -42,9 +42,9 @@ def test_leases_are_exclusive_and_in_the_safe_range(tmp_path):
 
 
 def test_all_ids_taken_is_a_clear_error(tmp_path, monkeypatch):
-    monkeypatch.setattr(domains, "LAST_ID", 2)
+    monkeypatch.setattr(domains, "LAST_ID", domains.FIRST_ID + 1)
     held = [domains.allocate(tmp_path), domains.allocate(tmp_path)]
-    with pytest.raises(RuntimeError, match="all ROS domain ids 1..2 are leased"):
+    with pytest.raises(RuntimeError, match="all ROS domain ids 50..51 are leased"):
         domains.allocate(tmp_path)
     for lease in held:
         lease.release()
@@ -55,7 +55,7 @@ def test_a_killed_holder_gives_its_id_back(tmp_path):
     code = textwrap.dedent(f"""
         import sys, time
         from warehouse_testing import domains
-        domains.LAST_ID = 3
+        domains.LAST_ID = domains.FIRST_ID + 2
         held = [domains.allocate(__import__('pathlib').Path({str(tmp_path)!r}))
                 for _ in range(3)]
         print('held', flush=True)
@@ -68,7 +68,7 @@ def test_a_killed_holder_gives_its_id_back(tmp_path):
             with pytest.raises(OSError):     # each lock file is held by the other process
                 import fcntl
                 import os
-                fd = os.open(tmp_path / f"{_ + 1}.lock", os.O_RDWR)
+                fd = os.open(tmp_path / f"{domains.FIRST_ID + _}.lock", os.O_RDWR)
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 finally:

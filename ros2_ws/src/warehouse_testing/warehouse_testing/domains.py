@@ -4,7 +4,9 @@ Why: DDS maps a domain id to UDP ports; ids above 101 reach into Linux's ephemer
 (the ROS docs' safe range is 0-101), and two test processes that pick the same id see each
 other's nodes. Each lease holds an ``flock`` on ``<dir>/<id>.lock``; the kernel drops the lock
 when the holder exits, even on SIGKILL, so a crashed test run never leaks an id. Id 0 (the
-default a developer's own shell uses) is never handed out.
+default a developer's own shell uses) is never handed out, and neither are the ids the
+project reserves for fleet files, replays and trial runs (``help_common.domains``): a test
+never joins a fleet someone is running on the same machine.
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ import os
 import tempfile
 from pathlib import Path
 
-#: The ids handed out (inclusive); DDS ports of these stay below the ephemeral range.
-FIRST_ID = 1
-LAST_ID = 101
+from help_common import domains as project_domains
+
+#: The ids handed out (inclusive): the project's test block, below the ephemeral port range.
+FIRST_ID = project_domains.TESTS.start
+LAST_ID = project_domains.TESTS.stop - 1
 
 
 def lock_dir() -> Path:
