@@ -103,3 +103,77 @@ def test_bad_parameters_are_refused_with_a_reason(client):
     client.wait_for(lambda: client.states["np_forklift"].plan_revision > before and
                     (client.states["np_forklift"].cell.x, client.states["np_forklift"].cell.y)
                     == (1, 9), 10, "the reset to the new start cell")
+
+
+@pytest.fixture
+def node_context():
+    """An in-process rclpy context on a private domain (the node under test has no peers)."""
+    import rclpy
+
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    created = []
+
+    def make(*params: str, test_faults: bool = False):
+        from help_agent.robot_node import RobotNode
+
+        args = ["robot_node", "--ros-args", "-r", "__ns:=/np_unit", *params]
+        rclpy.init(args=args, domain_id=1 + (os.getpid() + 71) % 100)
+        created.append(True)
+        return RobotNode(test_faults=test_faults)
+
+    yield make
+    if created:
+        rclpy.try_shutdown()
+
+
+def test_malformed_messages_are_dropped_and_a_callback_failure_is_reported(node_context):
+    from help_msgs.msg import HelpConfirmation, HelpOffer, HelpRequest
+
+    node = node_context("-p", "planner_service:=/no_planner/plan_path")
+    seen: list[tuple[str, dict]] = []
+    original = node._event
+
+    def record(kind, **data):
+        seen.append((kind, data))
+        original(kind, **data)
+
+    node._event = record
+    try:
+        node._on_request(HelpRequest(request_id="r-1", requester_id="x/y"))
+        node._on_confirmation(HelpConfirmation(request_id="r-1", requester_id="mobile_1",
+                                               helper_id="np_unit"))          # decision 0
+        node._on_offer(HelpOffer(request_id="r-1", helper_id="f1", can_help=True, tau_help=-3))
+        assert node.drops.total == 3 and node.guard_failures == 0
+        dropped = [d for k, d in seen if k == "dropped"]
+        assert [d["reason"].split()[0] for d in dropped] == ["requester_id", "decision",
+                                                             "tau_help"]
+
+        def broken(_msg):
+            raise RuntimeError("boom")
+
+        assert node._guarded("test/topic", broken)(None) is None
+        assert node.guard_failures == 1
+        errors = [d for k, d in seen if k == "callback_error"]
+        assert errors and errors[0]["callback"] == "test/topic" and "boom" in errors[0]["error"]
+    finally:
+        node.destroy_node()
+
+
+def test_fault_parameters_need_the_test_flag(node_context):
+    with pytest.raises(SystemExit, match="test fault parameters"):
+        node_context("-p", "test_offer_delay:=1.0")
+
+
+def test_event_log_and_fault_parameters_are_read_only(node_context, tmp_path):
+    node = node_context("-p", f"event_log:={tmp_path / 'events.jsonl'}",
+                        "-p", "test_drop_confirmations:=1", test_faults=True)
+    try:
+        from rclpy.parameter import Parameter
+
+        for name, value in (("event_log", str(tmp_path / "other")),
+                            ("test_drop_confirmations", 0)):
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not result.successful and "read-only" in result.reason
+        assert (tmp_path / "events.jsonl").read_text().count('"event": "started"') == 1
+    finally:
+        node.destroy_node()
