@@ -23,7 +23,11 @@ set +u
 # shellcheck disable=SC1091
 source "$ROOT/scripts/env.sh"
 set -u
-# A domain of its own so that the experiment does not talk to other ROS graphs on this machine.
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( 120 + $$ % 100 ))}"
+# A domain of its own (20-49, help_common/domains.py) so that the experiment talks neither to
+# other ROS graphs on this machine nor to a fleet (1-9), a replay (10-19) or the tests (50-101).
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( 20 + $$ % 30 ))}"
+# Signed messages (README, Security): auth mode enforce unless HELP_AUTH_MODE=warn|off says
+# otherwise (warn while the robot nodes do not sign yet: warehouse_bringup.fleet.default_auth_mode);
+# the keystore is made in OUT/keys.
 echo "[run_trials] ROS_DOMAIN_ID=$ROS_DOMAIN_ID (watch: ROS_DOMAIN_ID=$ROS_DOMAIN_ID ros2 topic echo /help/requests)"
 exec python -m warehouse_experiments.exp2.trial_runner "$@"

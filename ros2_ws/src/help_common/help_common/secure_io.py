@@ -140,7 +140,7 @@ def auth_from_node(node, signer_id: str | None) -> AuthContext:
     environment) and load the node's keys. Raises SystemExit with the reason when the keys
     are unusable (a node must not run unprotected when it was told to enforce)."""
     read_only = ParameterDescriptor(read_only=True)
-    mode = node.declare_parameter("auth_mode", os.environ.get(ENV_MODE, "off"),
+    mode = node.declare_parameter("auth_mode", os.environ.get(ENV_MODE) or "off",
                                   read_only).value
     path = node.declare_parameter("keystore", os.environ.get(ENV_KEYSTORE, ""),
                                   read_only).value

@@ -3,6 +3,9 @@
 # in the aisle at (7, 4). Its conflict detector sees the pallet, mobile_1 asks the fleet for
 # help, the three forklifts price offers with their own STL/MILP plans and mobile_2 (another
 # picker) declines. The cheapest forklift carries the pallet away and mobile_1 drives on.
+domain: 7                         # ROS_DOMAIN_ID of this fleet (1-9 are for fleet files; README, Security)
+# auth: enforce                   # enforce | warn | off; unset = enforce (warn while the robot
+                                  # nodes do not sign yet); keys: scripts/fleet_keys.sh this file
 planner:
   enabled: true
   parameters: {}

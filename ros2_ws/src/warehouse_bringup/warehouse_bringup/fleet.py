@@ -12,6 +12,9 @@ The fleet file (see ``config/fleet_demo.yaml``)::
       - {module: warehouse_sim.detector_node, name: conflict_detector, enabled: auto,
          parameters: {backend: opencv}}
     defaults: {strategy: optimal, llm_backend: template}   # parameters of every robot
+    domain: 7                                         # ROS_DOMAIN_ID (1-9 for fleets)
+    auth: enforce                                     # enforce | warn | off (README, Security)
+    keystore: ~/keys/demo                             # default: ~/.local/state/warehouse_help/...
     robots:
       - {id: mobile_1, robot_type: mobile_picker, capabilities: "...", start_cell: [7, 0],
          tasks: ["F(shelf_d)"]}
@@ -46,6 +49,7 @@ from warehouse_bringup.supervisor import RestartPolicy, Supervisor
 PLANNER_MODULE = "stl_planner.planner_node"
 SIMULATOR_MODULE = "warehouse_sim.sim_node"
 ROBOT_MODULE = "help_agent.robot_node"
+LLM_MODULE = "help_agent.llm_node"
 
 
 class FleetError(ValueError):
@@ -68,6 +72,9 @@ class Fleet:
     simulator: dict[str, Any] = field(default_factory=dict)
     per_robot_nodes: list[dict[str, Any]] = field(default_factory=list)
     source: str = ""
+    domain: int | None = None         # None: the environment's ROS_DOMAIN_ID
+    auth: str | None = None           # None: default_auth_mode()
+    keystore: str = ""                # "": help_common.keystore.default_keystore_dir(name)
 
 
 def _importable(module: str) -> bool:
@@ -104,7 +111,7 @@ def fleet_from_dict(data: Any, source: str = "<fleet>") -> Fleet:
     if not isinstance(data, dict):
         raise FleetError(f"{source}: a fleet file is a mapping with a 'robots' list")
     unknown = set(data) - {"planner", "simulator", "per_robot_nodes", "defaults", "robots",
-                           "map_file"}
+                           "map_file", *SECURITY_KEYS}
     if unknown:
         raise FleetError(f"{source}: unknown keys {sorted(unknown)}")
     defaults = data.get("defaults") or {}
@@ -144,7 +151,62 @@ def fleet_from_dict(data: Any, source: str = "<fleet>") -> Fleet:
     if not isinstance(extra, list) or not all(isinstance(e, dict) and "module" in e
                                               for e in extra):
         raise FleetError(f"{source}: 'per_robot_nodes' must be a list of {{module: ...}}")
-    return Fleet(robots, sections["planner"], sections["simulator"], extra, source)
+    fleet = Fleet(robots, sections["planner"], sections["simulator"], extra, source)
+    return _with_security(fleet, data, source)
+
+
+# ---------------------------------------------------------------------- security (issue #12)
+SECURITY_KEYS = ("domain", "auth", "keystore")
+
+
+def _with_security(fleet: Fleet, data: dict[str, Any], source: str) -> Fleet:
+    """Check and keep the fleet file's ``domain``, ``auth`` and ``keystore``."""
+    from help_common import auth, domains
+
+    try:
+        if data.get("domain") is not None:
+            fleet.domain = domains.check_domain(data["domain"])
+        if data.get("auth") is not None:
+            fleet.auth = auth.check_mode(data["auth"])
+    except ValueError as exc:
+        raise FleetError(f"{source}: {exc}") from None
+    fleet.keystore = str(data.get("keystore") or "")
+    return fleet
+
+
+def default_auth_mode() -> str:
+    """``enforce``, unless help_agent.robot_node does not sign yet: then ``warn`` (a fleet whose
+    robots do not sign would drop the robots' own messages in enforce mode)."""
+    spec = importlib.util.find_spec(ROBOT_MODULE)
+    try:
+        signs = spec is not None and spec.origin is not None and "secure_io" in Path(
+            spec.origin).read_text(encoding="utf-8")
+    except OSError:
+        signs = False
+    return "enforce" if signs else "warn"
+
+
+def security_env(fleet: Fleet, *, keystore_dir: str | Path | None = None,
+                 name: str | None = None) -> dict[str, str]:
+    """Environment of every process of ``fleet``: its auth mode and keystore (created with a
+    key for every signer of the fleet when missing), localhost discovery, and its domain."""
+    from help_common import keystore as ks
+
+    mode = fleet.auth or default_auth_mode()
+    env = {"HELP_AUTH_MODE": mode, "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get(
+        "ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")}
+    if fleet.domain is not None:
+        env["ROS_DOMAIN_ID"] = str(fleet.domain)
+    if mode != "off":
+        label = name or (Path(fleet.source).stem if fleet.source else "fleet")
+        folder = Path(keystore_dir or fleet.keystore or ks.default_keystore_dir(label))
+        folder = folder.expanduser()
+        try:
+            store = ks.Keystore.create(folder, ks.fleet_key_ids(r["id"] for r in fleet.robots))
+        except (ks.KeystoreError, OSError) as exc:
+            raise FleetError(f"{fleet.source}: keystore {folder}: {exc}") from None
+        env["HELP_KEYSTORE"] = str(store.root.resolve())
+    return env
 
 
 def _ros_value(value: Any) -> str:
@@ -175,6 +237,22 @@ def scenario_robots(fleet: Fleet) -> list[dict[str, Any]]:
     return out
 
 
+def llm_node_process(fleet: Fleet, *, python: str = sys.executable) -> ProcessSpec | None:
+    """The fleet's one shared ``llm_node`` when any robot uses ``llm_backend: llm`` (its
+    model_path and llm_n_ctx come from the first such robot), else ``None``."""
+    users = [r for r in fleet.robots
+             if str(r.get("llm_backend", PARAMETERS["llm_backend"][0])).strip().lower() == "llm"]
+    if not users:
+        return None
+    params: dict[str, Any] = {}
+    if users[0].get("model_path"):
+        params["model_path"] = str(users[0]["model_path"])
+    if users[0].get("llm_n_ctx"):
+        params["n_ctx"] = int(users[0]["llm_n_ctx"])
+    return ProcessSpec("llm_node", [python, "-m", LLM_MODULE, "--ros-args", "-r",
+                                    f"__ns:=/{names.LLM_NAMESPACE}", *_param_args(params)], "llm")
+
+
 def processes(fleet: Fleet, *, python: str = sys.executable,
               scenario_dir: str | None = None) -> list[ProcessSpec]:
     """Command lines of every process, in start order (planner, simulator, robots)."""
@@ -184,6 +262,9 @@ def processes(fleet: Fleet, *, python: str = sys.executable,
             python, "-m", PLANNER_MODULE, "--ros-args", "-r",
             f"__ns:=/{names.PLANNER_NAMESPACE}", *_param_args(fleet.planner.get("parameters")
                                                                or {})], "planner"))
+    llm = llm_node_process(fleet, python=python)
+    if llm is not None:
+        specs.append(llm)
     if section_enabled(fleet.simulator, SIMULATOR_MODULE, "simulator"):
         params = dict(fleet.simulator.get("parameters") or {})
         scenario = fleet.simulator.get("scenario")
@@ -279,18 +360,32 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="seconds to wait after starting the planner and the simulator")
     ap.add_argument("--no-respawn", action="store_true",
                     help="do not restart processes that exit (default: restart with back-off)")
+    ap.add_argument("--domain", type=int, default=None,
+                    help="ROS_DOMAIN_ID (default: the fleet file's 'domain', else "
+                         "$ROS_DOMAIN_ID)")
+    ap.add_argument("--auth", choices=("enforce", "warn", "off"), default=None,
+                    help="authentication mode (default: the fleet file's 'auth', else enforce)")
+    ap.add_argument("--keystore", default=None, help="keystore folder (created if missing)")
     args = ap.parse_args(argv)
     try:
         fleet = load_fleet(args.fleet)
         specs = processes(fleet, scenario_dir=str(args.log_dir or tempfile.gettempdir()))
-    except FleetError as exc:
+        if args.domain is not None:
+            from help_common.domains import check_domain
+
+            fleet.domain = check_domain(args.domain)
+        fleet.auth = args.auth or fleet.auth
+        env = {} if args.dry_run else security_env(fleet, keystore_dir=args.keystore)
+    except (FleetError, ValueError) as exc:
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
         for spec in specs:
             print(" ".join(shlex.quote(a) for a in spec.argv))
         return 0
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.update(env)
+    print(f"[fleet] ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, auth "
+          f"{env['HELP_AUTH_MODE']}, keystore {env.get('HELP_KEYSTORE', '-')}", flush=True)
     return run(specs, log_dir=args.log_dir, grace=args.grace, settle=args.settle,
                respawn=not args.no_respawn)
 

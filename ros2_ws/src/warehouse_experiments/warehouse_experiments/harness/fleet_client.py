@@ -52,8 +52,10 @@ class FleetClient:
     """Observer and remote control of the robots ``robots`` (ids = namespaces)."""
 
     def __init__(self, robots: Iterable[str], *, domain_id: int | None = None,
-                 node_name: str = "fleet_client") -> None:
+                 node_name: str = "fleet_client", signer: Any = None) -> None:
         self.robots = list(robots)
+        #: help_common.auth.Signer for test conflicts (the fleet's operator key), or None
+        self.signer = signer
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node(node_name, context=self.context)
@@ -270,7 +272,10 @@ class FleetClient:
         msg = Conflict(conflict_id=conflict_id, robot_id=robot, description=description,
                        object_type=object_type, cell=GridCell(x=int(cell[0]), y=int(cell[1])),
                        confidence=1.0, detector="fleet_client")
-        self._conflict_pubs[robot].publish(msg)
+        pub = self._conflict_pubs[robot]
+        if self.signer is not None:
+            self.signer.sign(msg, pub.topic_name)
+        pub.publish(msg)
 
     # ------------------------------------------------------------------ queries
 
