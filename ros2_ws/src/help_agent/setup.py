@@ -25,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "robot_node = help_agent.robot_node:main",
+            "llm_node = help_agent.llm_node:main",
         ],
     },
 )

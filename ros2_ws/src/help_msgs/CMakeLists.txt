@@ -19,6 +19,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/WorldState.msg"
   "srv/PlanPath.srv"
   "srv/Control.srv"
+  "srv/Generate.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )
 

@@ -41,6 +41,12 @@ class Generation:
     completion_tokens: int
     seconds: float
     constrained: bool
+    #: filled by ``ServiceLanguageModel``: tokens evaluated for this call (-1: unknown), time
+    #: waiting in llm_node's queue, time in the model, and how the prompt prefix was obtained
+    prompt_eval_tokens: int = -1
+    queue_seconds: float = 0.0
+    model_seconds: float = 0.0
+    prefix_cache: str = ""
 
 
 @runtime_checkable
@@ -203,6 +209,100 @@ class LlamaCppModel:
         with self._lock:
             return len(self._llama.tokenize(text.encode("utf-8"), add_bos=False, special=False))
 
+    # ---------------------------------------------------------------- llm_service.Engine
+    # Used by llm_node's single worker thread (help_agent.llm_service): explicit prefix states,
+    # so that prompts of different kinds and robots, interleaved, all start from a cached prefix.
+
+    def tokenize_prompt(self, text: str) -> list[int]:
+        """Tokens of ``text`` as ``create_completion`` tokenizes a prompt (with BOS)."""
+        return self._llama.tokenize(text.encode("utf-8"), special=True)
+
+    def live_tokens(self) -> list[int]:
+        """Tokens whose KV state is loaded now."""
+        return self._llama._input_ids.tolist()
+
+    def _common_prefix(self, tokens: Sequence[int]) -> int:
+        n = 0
+        for a, b in zip(self._llama._input_ids.tolist(), tokens, strict=False):
+            if a != b:
+                break
+            n += 1
+        return n
+
+    def evaluate_prefix(self, tokens: Sequence[int]) -> int:
+        """Make the live state exactly ``tokens``; returns how many tokens were evaluated."""
+        with self._lock:
+            common = min(self._common_prefix(tokens), max(len(tokens) - 1, 0))
+            self._llama.n_tokens = common
+            self._llama.eval(list(tokens[common:]))
+            return len(tokens) - common
+
+    def save_prefix_state(self) -> tuple[bytes, int]:
+        """The KV cells of the live sequence (no logits: a prompt always extends its prefix)."""
+        llama_cpp = self._llama_cpp
+        with self._lock:
+            ctx = self._llama.ctx
+            size = llama_cpp.llama_state_seq_get_size(ctx, 0)
+            buffer = (ctypes.c_uint8 * int(size))()
+            written = llama_cpp.llama_state_seq_get_data(ctx, buffer, size, 0)
+            if not written:
+                raise LanguageModelError("llama.cpp could not save the prefix state")
+            return bytes(buffer[: int(written)]), int(written)
+
+    def load_prefix_state(self, state: bytes, tokens: Sequence[int]) -> None:
+        """Replace the live state by a saved prefix state of ``tokens``."""
+        llama_cpp = self._llama_cpp
+        with self._lock:
+            llama = self._llama
+            llama.n_tokens = 0
+            llama._ctx.kv_cache_seq_rm(-1, 0, -1)
+            buffer = (ctypes.c_uint8 * len(state)).from_buffer_copy(state)
+            if llama_cpp.llama_state_seq_set_data(llama.ctx, buffer, len(state), 0) == 0:
+                raise LanguageModelError("llama.cpp could not restore a prefix state")
+            llama.input_ids[: len(tokens)] = list(tokens)
+            llama.n_tokens = len(tokens)
+            llama._requires_eval = True
+
+    def compile_grammar(self, gbnf: str) -> Any:
+        """A compiled grammar (checked first: llama.cpp crashes later on one it cannot parse)."""
+        with self._lock:
+            return self._grammar(gbnf)
+
+    def complete(self, prompt: str, *, grammar: Any, max_tokens: int, stop: Sequence[str],
+                 temperature: float, seed: int | None, should_stop: Any) -> Any:
+        """One completion with a compiled grammar, cut as soon as ``should_stop()``."""
+        from help_agent.llm_service import Completion
+
+        llama_cpp = self._llama_cpp
+        stopped = {"flag": False}
+
+        def criterion(_ids: Any, _logits: Any) -> bool:
+            if should_stop():
+                stopped["flag"] = True
+                return True
+            return False
+
+        with self._lock:
+            tokens = self.tokenize_prompt(prompt)
+            common = self._common_prefix(tokens)
+            evaluated = max(len(tokens) - common, 1)
+            try:
+                result = self._llama.create_completion(
+                    prompt, max_tokens=max_tokens, temperature=temperature, top_k=40,
+                    top_p=0.95, min_p=0.05, repeat_penalty=1.0, stop=list(stop), seed=seed,
+                    grammar=grammar,
+                    stopping_criteria=llama_cpp.StoppingCriteriaList([criterion]))
+            except ValueError as exc:
+                raise LanguageModelError(f"{self.name}: {exc}") from exc
+            except RuntimeError as exc:
+                raise LanguageModelError(f"{self.name}: generation failed: {exc}") from exc
+        usage = result.get("usage", {})
+        return Completion(text=result["choices"][0]["text"],
+                          prompt_tokens=int(usage.get("prompt_tokens", len(tokens))),
+                          prompt_eval_tokens=evaluated,
+                          completion_tokens=int(usage.get("completion_tokens", 0)),
+                          stopped_by_deadline=stopped["flag"])
+
     def generate(
         self,
         prompt: str,
@@ -259,3 +359,151 @@ class LlamaCppModel:
             text,
         )
         return generation
+
+
+class ServiceLanguageModel:
+    """``LanguageModel`` over llm_node's Generate service (the fleet's one shared model).
+
+    Why its own rclpy context, node and executor: the robot calls ``generate`` from its
+    reasoning worker thread and blocks there; a private context keeps that wait (and this
+    client's spinning) away from the robot node's executor, and needs no change to the node.
+    Prompts are split into a registered fixed prefix (``register_prefix``) and the per-call
+    suffix, so llm_node restores the prefix's cached KV state and evaluates only the suffix.
+    A timeout, a refusal or a model error raises ``LanguageModelError``: the caller falls back.
+    """
+
+    def __init__(self, client_id: str, *, service: str = "", timeout: float = 30.0,
+                 connect_timeout: float = 20.0, domain_id: int | None = None) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        from help_common import names
+        from help_msgs.srv import Generate
+
+        self.client_id = client_id
+        self.service = service or names.LLM_SERVICE
+        self.name = f"llm_node:{self.service}"
+        self.timeout = float(timeout)
+        self.connect_timeout = float(connect_timeout)
+        self.last: Generation | None = None
+        self._prefixes: list[str] = []
+        self._generate_type = Generate
+        self._context = Context()
+        rclpy.init(args=[], context=self._context, domain_id=domain_id)
+        namespace = f"/{client_id}" if names.is_valid_robot_id(client_id) else "/"
+        try:
+            self._node = rclpy.create_node("llm_client", namespace=namespace,
+                                           context=self._context,
+                                           start_parameter_services=False)
+            self._client = self._node.create_client(Generate, self.service)
+            self._executor = SingleThreadedExecutor(context=self._context)
+            self._executor.add_node(self._node)
+        except Exception:
+            self._context.try_shutdown()
+            raise
+        self._thread = threading.Thread(target=_spin_until_shutdown,
+                                        args=(self._executor, self._context),
+                                        name=f"{client_id}-llm-client", daemon=True)
+        self._thread.start()
+        self._closed = False
+
+    def register_prefix(self, prefix: str) -> None:
+        """A fixed prompt part: prompts starting with it send it as their cacheable prefix."""
+        if prefix and prefix not in self._prefixes:
+            self._prefixes.append(prefix)
+            self._prefixes.sort(key=len, reverse=True)
+
+    def split(self, prompt: str) -> tuple[str, str]:
+        """(prefix, suffix) of ``prompt`` by the longest registered prefix it starts with."""
+        for prefix in self._prefixes:
+            if prompt.startswith(prefix):
+                return prefix, prompt[len(prefix):]
+        return "", prompt
+
+    def generate(
+        self,
+        prompt: str,
+        *,
+        grammar: str | None = None,
+        max_tokens: int = 128,
+        stop: Sequence[str] = (),
+        temperature: float = 0.0,
+        seed: int | None = None,
+    ) -> Generation:
+        """Ask llm_node; raises ``LanguageModelError`` on timeout, refusal or model error."""
+        if self._closed:
+            raise LanguageModelError("the llm service client is closed")
+        if not prompt:
+            raise LanguageModelError("empty prompt")
+        start = time.monotonic()
+        deadline = start + self.timeout
+        if not self._client.service_is_ready():
+            if not self._client.wait_for_service(timeout_sec=min(self.connect_timeout,
+                                                                 self.timeout)):
+                raise LanguageModelError(f"{self.service} is not available (is llm_node "
+                                         "running? start one or use llm_backend llm-local)")
+        request = self._generate_type.Request()
+        request.client_id = self.client_id
+        request.prefix, request.suffix = self.split(prompt)
+        request.grammar = grammar or ""
+        request.max_tokens = int(max_tokens)
+        request.stop = [str(s) for s in stop]
+        request.temperature = float(temperature)
+        request.seed = int(seed or 0)
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise LanguageModelError(f"timeout: no time left for {self.service}")
+        request.timeout = remaining
+        done = threading.Event()
+        future = self._client.call_async(request)
+        future.add_done_callback(lambda _f: done.set())
+        # the node answers 'timeout' itself at the deadline; the margin covers transport
+        if not done.wait(remaining + 2.0):
+            self._client.remove_pending_request(future)
+            raise LanguageModelError(f"timeout: no answer from {self.service} in "
+                                     f"{self.timeout:.1f} s")
+        response = future.result()
+        if response is None:
+            raise LanguageModelError(f"{self.service}: the call failed")
+        if response.status != response.STATUS_OK:
+            kind = {1: "timeout", 2: "error", 3: "refused"}.get(response.status, "error")
+            raise LanguageModelError(f"{kind}: {response.error}")
+        generation = Generation(
+            text=response.text, prompt_tokens=int(response.prompt_tokens),
+            completion_tokens=int(response.completion_tokens),
+            seconds=time.monotonic() - start, constrained=grammar is not None,
+            prompt_eval_tokens=int(response.prompt_eval_tokens),
+            queue_seconds=float(response.queue_seconds),
+            model_seconds=float(response.prefix_seconds + response.generate_seconds),
+            prefix_cache=str(response.prefix_cache))
+        self.last = generation
+        return generation
+
+    def close(self) -> None:
+        """Stop spinning and release the private context (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._executor.shutdown(timeout_sec=1.0)
+            self._node.destroy_node()
+        finally:
+            self._context.try_shutdown()
+        self._thread.join(timeout=2.0)
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to release
+            pass
+
+
+def _spin_until_shutdown(executor: Any, context: Any) -> None:
+    """Spin a private executor until its context shuts down (no reference to the client)."""
+    while context.ok():
+        try:
+            executor.spin_once(timeout_sec=0.1)
+        except Exception:  # noqa: BLE001 - shutdown races end the loop, nothing else does
+            if not context.ok():
+                return

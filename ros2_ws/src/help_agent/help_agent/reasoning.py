@@ -5,12 +5,19 @@ One interface (``Reasoner``), two backends chosen by the ``llm_backend`` paramet
 * ``template``: deterministic, no model. Capabilities are matched by keywords, request and offer
   texts come from templates and the help task is the canonical STL of the conflict
   (``pnp(help_site, drop_site)``, see ``planning.canonical_help_task``). Fast trials and tests.
-* ``llm``: few-shot completion prompts to a base model (default Gemma 3 270M GGUF). Every output
+* ``llm``: few-shot completion prompts to the fleet's shared model, served by ``llm_node``
+  (``help_agent.llm.ServiceLanguageModel``); ``llm-local``: the same prompts to a model loaded
+  in the robot's own process (``LlamaCppModel``, default Gemma 3 270M GGUF). Every output
   the robot acts on is decoded under a GBNF grammar: the need-help decision with the request
   fields (the location is forced to x_c and the required capabilities come from a closed
   vocabulary, so both are always present), the can-help decision with the offer fields, and the
-  offer->STL translation through ``nl2tl.translate`` under ``stl_planner.grammar.gbnf``
-  restricted to the map's regions, the help/drop regions and x_c.
+  offer->STL translation through ``nl2tl.translate_lifted``: region names become placeholders
+  (``prop_1``, ...), the grammar is ``stl_planner.grammar.gbnf`` over those placeholders, and the
+  names are restored afterwards, so neither the prompt nor the grammar depends on the map.
+
+Every prompt is a FIXED prefix (instruction and few-shot examples; ``*_prefix()``) plus a short
+per-call suffix (``*_suffix()``): the shared model keeps the KV state of each prefix, so a call
+evaluates only its suffix.
 
 Decisions are additionally guarded by the keyword capability check: a robot never offers a
 capability its own description denies, whatever the model says (logged as ``overruled``). The
@@ -34,7 +41,7 @@ from help_common.capabilities import CAPABILITY_PHRASES, ability_of, parse_capab
 Cell = tuple[int, int]
 LogFn = Callable[[dict], None]
 
-BACKENDS = ("template", "llm")
+BACKENDS = ("template", "llm", "llm-local")
 
 
 
@@ -278,14 +285,16 @@ STL_INSTRUCTION = (
     "F[a,b](x) eventually, G[a,b](x) always, x U[a,b] y until, ~ not, & and, | or, at(x,y) a "
     "cell."
 )
+#: Lifted examples (region names replaced by placeholders, see ``nl2tl.lift``): the prefix is
+#: the same on every map. The plain help task comes last: a small base model tends to copy the
+#: nearest example.
 STL_EXAMPLES: tuple[tuple[str, str], ...] = (
-    # the plain help task comes last: a small base model tends to copy the nearest example
-    ("Move the pallet from help_site to drop_site within 30 steps.",
-     "pnp(help_site, drop_site) & F[0,30](drop_site)"),
-    ("I can lift the box at help_site and set it down at drop_site, then go to dock_west.",
-     "pnp(help_site, drop_site) & F(dock_west)"),
-    ("I will pick up the pallet at help_site and place it at drop_site.",
-     "pnp(help_site, drop_site)"),
+    ("Move the pallet from prop_1 to prop_2 within 30 steps.",
+     "pnp(prop_1, prop_2) & F[0,30](prop_2)"),
+    ("I can lift the box at prop_1 and set it down at prop_2, then go to prop_3.",
+     "pnp(prop_1, prop_2) & F(prop_3)"),
+    ("I will pick up the pallet at prop_1 and place it at prop_2.",
+     "pnp(prop_1, prop_2)"),
 )
 
 
@@ -307,29 +316,66 @@ def can_help_grammar() -> str:
     )
 
 
-def need_help_prompt(conflict: ConflictInfo, me: RobotProfile) -> str:
-    """Few-shot completion prompt of the need-help decision (base model, no chat template)."""
+def need_help_prefix() -> str:
+    """The fixed part of the need-help prompt: instruction and few-shot examples."""
     parts = [NEED_INSTRUCTION]
     for robot, scene, loc, answer in NEED_EXAMPLES:
         parts.append(f"Robot: {robot}\nConflict: {scene} at {loc}\nNeed help:{answer}\n")
-    scene = conflict.description.strip().rstrip(".") or f"a {conflict.object_type or 'object'}"
-    parts.append(f"Robot: {me.robot_type}; capabilities: {me.capabilities}\n"
-                 f"Conflict: {scene} at {cell_text(conflict.cell)}\nNeed help:")
     return "".join(parts)
+
+
+def need_help_suffix(conflict: ConflictInfo, me: RobotProfile) -> str:
+    """The per-call part of the need-help prompt: this robot and this conflict."""
+    scene = conflict.description.strip().rstrip(".") or f"a {conflict.object_type or 'object'}"
+    return (f"Robot: {me.robot_type}; capabilities: {me.capabilities}\n"
+            f"Conflict: {scene} at {cell_text(conflict.cell)}\nNeed help:")
+
+
+def need_help_prompt(conflict: ConflictInfo, me: RobotProfile) -> str:
+    """Few-shot completion prompt of the need-help decision (base model, no chat template)."""
+    return need_help_prefix() + need_help_suffix(conflict, me)
+
+
+def can_help_prefix() -> str:
+    """The fixed part of the can-help prompt: instruction and few-shot examples."""
+    parts = [CAN_INSTRUCTION]
+    for robot, req, answer in CAN_EXAMPLES:
+        parts.append(f"Robot: {robot}\nRequest: {req}\nCan help:{answer}\n")
+    return "".join(parts)
+
+
+def can_help_suffix(request: RequestInfo, me: RobotProfile) -> str:
+    """The per-call part of the can-help prompt: this robot and this request."""
+    required = "; ".join(request.required_capabilities) or "unknown"
+    scene = request.conflict_description.strip().rstrip(".") or "a conflict"
+    return (f"Robot: {me.robot_type} at {cell_text(me.cell)}; capabilities: {me.capabilities}\n"
+            f"Request: {request.requester_id} is blocked by {scene} at "
+            f"{cell_text(request.conflict_cell)}; required: {required}\nCan help:")
 
 
 def can_help_prompt(request: RequestInfo, me: RobotProfile) -> str:
     """Few-shot completion prompt of the can-help decision."""
-    parts = [CAN_INSTRUCTION]
-    for robot, req, answer in CAN_EXAMPLES:
-        parts.append(f"Robot: {robot}\nRequest: {req}\nCan help:{answer}\n")
-    required = "; ".join(request.required_capabilities) or "unknown"
-    scene = request.conflict_description.strip().rstrip(".") or "a conflict"
-    parts.append(
-        f"Robot: {me.robot_type} at {cell_text(me.cell)}; capabilities: {me.capabilities}\n"
-        f"Request: {request.requester_id} is blocked by {scene} at "
-        f"{cell_text(request.conflict_cell)}; required: {required}\nCan help:")
-    return "".join(parts)
+    return can_help_prefix() + can_help_suffix(request, me)
+
+
+def stl_prefix() -> str:
+    """The fixed part of the offer->STL prompt (lifted examples; no map names)."""
+    from help_agent import nl2tl
+
+    return nl2tl.prompt_prefix(STL_EXAMPLES, instruction=STL_INSTRUCTION, label="STL")
+
+
+def stl_query(answer: HelpAnswer, site: HelpSite) -> str:
+    """The sentence to translate: the offer's words and where the object is to go."""
+    return (f"{answer.offer_text} The object stands at {site.help_region} and "
+            f"{site.drop_region} is free.")
+
+
+def stl_grammar_for(placeholders: Sequence[str]) -> str:
+    """GBNF of a help task over the lifted placeholders (regions only, no raw cells)."""
+    from stl_planner import grammar as stl_grammar
+
+    return stl_grammar.gbnf(regions=list(placeholders), allow_at=False)
 
 
 _NEED_RE = re.compile(r"^\s*yes\nlocation: \((-?\d+), (-?\d+)\)\nrequired: ([^\n]+)\n"
@@ -343,11 +389,27 @@ class LlmReasoner:
 
     backend = "llm"
 
-    def __init__(self, model: Any, *, log: LogFn | None = None, max_tokens: int = 64) -> None:
+    def __init__(self, model: Any, *, log: LogFn | None = None, max_tokens: int = 64,
+                 backend: str = "llm") -> None:
         self.model = model
+        self.backend = backend
         self.log = log or (lambda record: None)
         self.max_tokens = max_tokens
         self._template = TemplateReasoner()
+        register = getattr(model, "register_prefix", None)
+        if register is not None:              # a shared model caches these prefixes' KV state
+            for prefix in (need_help_prefix(), can_help_prefix(), stl_prefix()):
+                register(prefix)
+
+    def _service_fields(self) -> dict[str, Any]:
+        """llm_node's timings of the last call (queue wait vs. time in the model)."""
+        last = getattr(self.model, "last", None)
+        if last is None or last.prompt_eval_tokens < 0:
+            return {}
+        return {"queue_seconds": round(last.queue_seconds, 4),
+                "model_seconds": round(last.model_seconds, 4),
+                "prompt_eval_tokens": last.prompt_eval_tokens,
+                "prefix_cache": last.prefix_cache}
 
     def _generate(self, step: str, prompt: str, grammar: str) -> str | None:
         from help_agent.llm import LanguageModelError
@@ -364,12 +426,13 @@ class LlmReasoner:
         self.log({"event": "llm", "step": step, "model": getattr(self.model, "name", "?"),
                   "prompt": prompt, "grammar": grammar, "response": out.text,
                   "seconds": out.seconds, "prompt_tokens": out.prompt_tokens,
-                  "completion_tokens": out.completion_tokens, "constrained": out.constrained})
+                  "completion_tokens": out.completion_tokens, "constrained": out.constrained,
+                  **self._service_fields()})
         return out.text
 
     def need_help(self, conflict: ConflictInfo, me: RobotProfile) -> NeedHelp:
         guard_needed, guard_required, guard_reason = _check_need(conflict, me)
-        text = self._generate("need_help", need_help_prompt(conflict, me),
+        text = self._generate("need_help", need_help_prefix() + need_help_suffix(conflict, me),
                               need_help_grammar(conflict.cell))
         parsed = _NEED_RE.match(text) if text is not None else None
         declined = _NO_RE.match(text) if text is not None and parsed is None else None
@@ -397,7 +460,8 @@ class LlmReasoner:
     def can_help(self, request: RequestInfo, me: RobotProfile, *, distance: int | None,
                  site: HelpSite) -> HelpAnswer:
         guard_ok, guard_uses, guard_reason = _check_can(request, me)
-        text = self._generate("can_help", can_help_prompt(request, me), can_help_grammar())
+        text = self._generate("can_help", can_help_prefix() + can_help_suffix(request, me),
+                              can_help_grammar())
         parsed = _CAN_RE.match(text) if text is not None else None
         declined = _NO_RE.match(text) if text is not None and parsed is None else None
         if parsed is None and declined is None:
@@ -422,45 +486,67 @@ class LlmReasoner:
     def help_stl(self, request: RequestInfo, answer: HelpAnswer, me: RobotProfile, *,
                  site: HelpSite, regions: Sequence[str]) -> HelpStl:
         from help_agent import nl2tl
-        from stl_planner import grammar as stl_grammar
 
         allowed = list(dict.fromkeys([*regions, site.help_region, site.drop_region]))
-        gbnf = stl_grammar.gbnf(regions=allowed, cells=[site.help_cell])
-        query = (f"{answer.offer_text} The object stands at {site.help_region} and "
-                 f"{site.drop_region} is free.")
-        result = nl2tl.translate(self.model, query, STL_EXAMPLES, gbnf=gbnf,
-                                 grammar_in_prompt=None, regions=allowed,
-                                 instruction=STL_INSTRUCTION, label="STL",
-                                 max_tokens=STL_MAX_TOKENS)
+        query = stl_query(answer, site)
+        # lifted: every region name in the sentence becomes prop_i (restored afterwards)
+        phrases = [(name, name) for name in allowed]
+        result = nl2tl.translate_lifted(self.model, query, phrases, STL_EXAMPLES,
+                                        grammar_for=stl_grammar_for, grammar_in_prompt=None,
+                                        regions=allowed, instruction=STL_INSTRUCTION,
+                                        label="STL", max_tokens=STL_MAX_TOKENS)
+        lifted_query, _ = nl2tl.lift(query, phrases)
         self.log({"event": "llm", "step": "offer_to_stl", "model": getattr(self.model, "name", "?"),
-                  "prompt": nl2tl.build_prompt(query, STL_EXAMPLES, instruction=STL_INSTRUCTION,
-                                               label="STL"),
+                  "prompt": stl_prefix() + nl2tl.prompt_suffix(lifted_query, label="STL"),
                   "response": result.raw, "stl": result.text, "valid": result.valid,
                   "error": result.error, "seconds": result.seconds,
                   "prompt_tokens": result.prompt_tokens,
                   "completion_tokens": result.completion_tokens,
-                  "constrained": result.constrained})
+                  "constrained": result.constrained, "lifted": result.lifted,
+                  **self._service_fields()})
         if not result.valid:
             return HelpStl(site.canonical_stl, "template",
                            f"LLM STL not usable: {result.error or 'invalid'}")
         return HelpStl(result.text, "llm")
 
 
+def _client_id_from_argv(argv: Sequence[str]) -> str:
+    """The robot's namespace from its ``--ros-args -r __ns:=/<robot>`` (a fallback client id)."""
+    for arg in argv:
+        if arg.startswith("__ns:="):
+            return arg.split(":=", 1)[1].strip("/").split("/")[-1]
+    return ""
+
+
 def make_reasoner(backend: str, *, model_path: str = "", model: Any = None,
                   log: LogFn | None = None, n_ctx: int = 2048,
-                  n_threads: int | None = None) -> Reasoner:
-    """Reasoner for ``backend``; ``llm`` loads ``model_path`` (default: Gemma 3 270M GGUF).
+                  n_threads: int | None = None, client_id: str = "", service: str = "",
+                  timeout: float = 30.0) -> Reasoner:
+    """Reasoner for ``backend``.
 
-    Raises ``ValueError`` for an unknown backend and ``LanguageModelError`` when the model
-    cannot be loaded, so the caller can report it and fall back.
+    ``llm`` asks llm_node's Generate ``service`` (default ``names.LLM_SERVICE``) as
+    ``client_id`` (default: the process's ROS namespace, else ``pid<N>``), waiting at most
+    ``timeout`` s a call; ``llm-local`` loads ``model_path`` in this process (default: Gemma 3
+    270M GGUF). Raises ``ValueError`` for an unknown backend and ``LanguageModelError`` when the
+    model cannot be loaded, so the caller can report it and fall back.
     """
     name = backend.strip().lower()
     if name == "template":
         return TemplateReasoner()
     if name == "llm":
         if model is None:
+            import os
+            import sys
+
+            from help_agent.llm import ServiceLanguageModel
+
+            who = client_id or _client_id_from_argv(sys.argv) or f"pid{os.getpid()}"
+            model = ServiceLanguageModel(who, service=service, timeout=timeout)
+        return LlmReasoner(model, log=log, backend="llm")
+    if name == "llm-local":
+        if model is None:
             from help_agent.llm import LlamaCppModel
 
             model = LlamaCppModel(model_path or None, n_ctx=n_ctx, n_threads=n_threads or None)
-        return LlmReasoner(model, log=log)
+        return LlmReasoner(model, log=log, backend="llm-local")
     raise ValueError(f"unknown llm_backend {backend!r}; expected one of {', '.join(BACKENDS)}")

@@ -66,7 +66,7 @@ def test_template_helper_matches_capabilities(site):
     no = TemplateReasoner().can_help(request, other_picker, distance=5, site=site)
     assert not no.can_help and no.reason == "cannot lift pallets"
     stl = TemplateReasoner().help_stl(request, yes, FORKLIFT, site=site, regions=[])
-    assert (stl.text, stl.source) == ("pnp(help_site, drop_site)", "template")
+    assert (stl.text, stl.source) == (site.canonical_stl, "template")
 
 
 class ScriptedModel:
@@ -92,7 +92,7 @@ def test_llm_backend_uses_grammars_and_logs_every_call(grid, site):
     model = ScriptedModel([
         " yes\nlocation: (7, 4)\nrequired: lift pallets\nreason: I cannot lift it.\n",
         " yes\nuses: lift pallets; navigate\noffer: I will move the pallet away.\n",
-        " pnp(help_site, drop_site)\n",
+        " pnp(prop_1, prop_2)\n",                  # lifted: region names are placeholders
     ])
     llm = LlmReasoner(model, log=logs.append)
     need = llm.need_help(CONFLICT, PICKER)
@@ -109,7 +109,11 @@ def test_llm_backend_uses_grammars_and_logs_every_call(grid, site):
     grammars = [g for _, g in model.calls]
     assert all(grammars)
     assert "location: (7, 4)" in grammars[0]
-    assert "help_site" in grammars[2] and "drop_site" in grammars[2]
+    # the STL prompt and grammar are lifted: no map or site names, the names come back after
+    assert "prop_1" in grammars[2] and "help_site" not in grammars[2]
+    stl_prompt = model.calls[2][0]
+    assert stl_prompt.startswith(reasoning.stl_prefix())
+    assert "help_site" not in stl_prompt and "prop_1 (7, 4)" in stl_prompt
     assert [r["step"] for r in logs] == ["need_help", "can_help", "offer_to_stl"]
     assert all("prompt" in r and "seconds" in r for r in logs)
 
@@ -141,8 +145,41 @@ def test_llm_backend_falls_back_when_the_model_fails(grid, site):
 
 
 def test_make_reasoner_rejects_unknown_backends():
-    with pytest.raises(ValueError, match="expected one of template, llm"):
+    with pytest.raises(ValueError, match="expected one of template, llm, llm-local"):
         reasoning.make_reasoner("gpt")
+
+
+def test_prompts_are_a_fixed_prefix_and_a_short_suffix(grid, site):
+    """Every prompt kind starts with one constant prefix; only the suffix depends on the call."""
+    other = RobotProfile("forklift_2", "forklift", "can navigate; can lift pallets", (14, 1))
+    conflict2 = ConflictInfo("c2", "A box blocks the aisle", "box", (3, 2), 0)
+    need_prompts = [reasoning.need_help_prompt(c, me) for c, me in
+                    ((CONFLICT, PICKER), (conflict2, PICKER))]
+    assert all(p.startswith(reasoning.need_help_prefix()) for p in need_prompts)
+    request = request_from(TemplateReasoner().need_help(CONFLICT, PICKER))
+    can = [reasoning.can_help_prompt(request, me) for me in (FORKLIFT, other)]
+    assert all(p.startswith(reasoning.can_help_prefix()) for p in can)
+    for prompt, prefix in ((need_prompts[0], reasoning.need_help_prefix()),
+                           (can[0], reasoning.can_help_prefix())):
+        assert len(prompt) - len(prefix) < 0.4 * len(prefix)
+    # the STL prefix names no region at all, so it is the same on every map
+    assert not any(name in reasoning.stl_prefix() for name in grid.regions)
+    assert "help_site" not in reasoning.stl_prefix()
+
+
+def test_a_shared_model_gets_the_prefixes_registered(site):
+    class Registering(ScriptedModel):
+        def __init__(self, answers):
+            super().__init__(answers)
+            self.prefixes = []
+
+        def register_prefix(self, prefix):
+            self.prefixes.append(prefix)
+
+    model = Registering([" no\nreason: I can lift it.\n"])
+    LlmReasoner(model)
+    assert model.prefixes == [reasoning.need_help_prefix(), reasoning.can_help_prefix(),
+                              reasoning.stl_prefix()]
 
 
 @pytest.mark.llm
@@ -153,7 +190,8 @@ def test_real_gguf_outputs_are_grammar_valid(grid, site):
     from help_agent.llm import LlamaCppModel
 
     logs = []
-    llm = LlmReasoner(LlamaCppModel(n_ctx=2048), log=logs.append)
+    llm = reasoning.make_reasoner("llm-local", log=logs.append)
+    assert isinstance(llm.model, LlamaCppModel) and llm.backend == "llm-local"
     need = llm.need_help(CONFLICT, PICKER)
     answer = llm.can_help(request_from(need), FORKLIFT, distance=12, site=site)
     stl = llm.help_stl(request_from(need), answer, FORKLIFT, site=site,

@@ -1,0 +1,238 @@
+"""llm_service core with a fake engine: fairness, deadlines, prefix cache, grammar cache."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from help_agent import llm_service
+from help_agent.llm_service import Completion, FairQueue, LlmService, PrefixCache, Request, Ticket
+
+
+class FakeEngine:
+    """Tokens are characters; evaluation costs nothing; ``gate`` holds a completion."""
+
+    def __init__(self) -> None:
+        self.live: list[int] = []
+        self.evaluated: list[int] = []        # how many tokens each complete() evaluated
+        self.served: list[str] = []           # client order, from the suffix's first word
+        self.compiled: list[str] = []
+        self.loads = 0
+        self.gate = threading.Event()
+        self.gate.set()
+        self.started = threading.Event()
+        self.step_delay = 0.0
+
+    def tokenize_prompt(self, text: str) -> list[int]:
+        return [ord(c) for c in text]
+
+    def live_tokens(self) -> list[int]:
+        return list(self.live)
+
+    def evaluate_prefix(self, tokens) -> int:
+        self.live = list(tokens)
+        return len(self.live)
+
+    def save_prefix_state(self):
+        return list(self.live), len(self.live) * 10
+
+    def load_prefix_state(self, state, tokens) -> None:
+        self.loads += 1
+        self.live = list(state)
+
+    def compile_grammar(self, gbnf: str):
+        if "bad" in gbnf:
+            raise ValueError("cannot parse")
+        self.compiled.append(gbnf)
+        return ("compiled", gbnf)
+
+    def complete(self, prompt, *, grammar, max_tokens, stop, temperature, seed, should_stop):
+        self.started.set()
+        self.gate.wait(10)
+        tokens = self.tokenize_prompt(prompt)
+        common = 0
+        for a, b in zip(self.live, tokens, strict=False):
+            if a != b:
+                break
+            common += 1
+        self.evaluated.append(len(tokens) - common)
+        self.live = tokens
+        self.served.append(prompt.rsplit("|", 1)[-1].split()[0])
+        cut = False
+        for _ in range(max_tokens):
+            if should_stop():
+                cut = True
+                break
+            time.sleep(self.step_delay)
+        return Completion("ok", len(tokens), len(tokens) - common, max_tokens, cut)
+
+
+PREFIX_A = "A" * 100 + "|"
+PREFIX_B = "B" * 100 + "|"
+
+
+def req(client: str, prefix: str = PREFIX_A, *, timeout: float = 10.0, grammar: str = "",
+        max_tokens: int = 4) -> Request:
+    return Request(client, prefix, f"{client} asks", grammar, max_tokens, (), 0.0, 0, timeout)
+
+
+@pytest.fixture
+def engine():
+    return FakeEngine()
+
+
+@pytest.fixture
+def service(engine):
+    svc = LlmService(engine, min_prefix_tokens=8)
+    yield svc
+    svc.close()
+
+
+def wait_all(tickets: list[Ticket], timeout: float = 10.0) -> list[llm_service.Result]:
+    results = [t.wait(timeout) for t in tickets]
+    assert all(r is not None for r in results), "a request was never answered"
+    return results
+
+
+def test_fair_queue_round_robin_across_clients():
+    q = FairQueue()
+    for client, n in (("a", 3), ("b", 1), ("c", 2)):
+        for i in range(n):
+            q.push(Ticket(req(client), 0.0, 10.0, 0, result=None))
+            q._queues[client][-1].request.suffix = f"{client}{i}"
+    order = [q.pop().request.suffix for _ in range(len(q))]
+    assert order == ["a0", "b0", "c0", "a1", "c1", "a2"]
+    assert q.pop() is None
+
+
+def test_queue_refuses_when_full(engine):
+    engine.gate.clear()
+    svc = LlmService(engine, max_queue=2)
+    try:
+        first = svc.submit(req("a"))
+        assert engine.started.wait(5)                     # the worker holds the first one
+        queued = [svc.submit(req("b")), svc.submit(req("c"))]
+        refused = svc.submit(req("d"))
+        assert refused.done.is_set() and refused.result.status == llm_service.REFUSED
+        assert "queue full" in refused.result.error
+        engine.gate.set()
+        assert [r.status for r in wait_all([first, *queued])] == [llm_service.OK] * 3
+    finally:
+        svc.close()
+
+
+def test_interleaved_clients_are_served_round_robin(engine, service):
+    engine.gate.clear()
+    blocker = service.submit(req("z"))
+    assert engine.started.wait(5)
+    tickets = [service.submit(req(c)) for c in ("a", "a", "a", "b", "c")]
+    assert tickets[-1].queue_length == 5                 # 4 waiting + the one in the model
+    engine.gate.set()
+    wait_all([blocker, *tickets])
+    assert engine.served == ["z", "a", "b", "c", "a", "a"]
+    stats = service.stats()
+    assert stats["served"]["ok"] == 6 and stats["queue_length"] == 0
+    assert stats["latency_s"]["n"] == 6
+
+
+def test_a_request_whose_deadline_passes_in_the_queue_is_answered_timeout(engine, service):
+    engine.gate.clear()
+    blocker = service.submit(req("a", timeout=10.0))
+    assert engine.started.wait(5)
+    late = service.submit(req("b", timeout=0.2))
+    assert late.wait(0.05) is None                        # still waiting behind the blocker
+    time.sleep(0.3)                                       # its deadline passes meanwhile
+    engine.gate.set()
+    blocked, timed_out = wait_all([blocker, late])
+    assert blocked.status == llm_service.OK
+    assert timed_out.status == llm_service.TIMEOUT and "queue" in timed_out.error
+    assert engine.served == ["a"]                         # nothing was evaluated for b
+    assert service.stats()["served"]["timeout"] == 1
+
+
+def test_generation_is_cut_at_the_deadline(engine, service):
+    engine.step_delay = 0.05
+    start = time.monotonic()
+    result = wait_all([service.submit(req("a", timeout=0.3, max_tokens=1000))])[0]
+    assert result.status == llm_service.TIMEOUT and "during generation" in result.error
+    assert time.monotonic() - start < 2.0
+
+
+def test_prefix_states_survive_interleaving(engine, service):
+    """A, B, A, B: the second A and B restore their saved prefix and evaluate only the suffix."""
+    results = [wait_all([service.submit(req(c, p))])[0]
+               for c, p in (("a", PREFIX_A), ("b", PREFIX_B), ("a", PREFIX_A), ("b", PREFIX_B),
+                            ("b", PREFIX_B))]
+    assert [r.prefix_cache for r in results] == ["miss", "miss", "restored", "restored", "live"]
+    suffix = len("a asks")
+    assert [r.prompt_eval_tokens for r in results] == [len(PREFIX_A) + suffix] * 2 + [suffix] * 2 + [0]
+    assert all(r.prompt_tokens == len(PREFIX_A) + suffix for r in results)
+    assert engine.loads == 2
+    stats = service.stats()
+    assert stats["prefix_cache"]["entries"] == 2 and stats["prefix_cache"]["restored"] == 2
+
+
+def test_prefix_cache_is_lru_by_count_and_bytes():
+    cache = PrefixCache(max_entries=2, max_bytes=100)
+    cache.put("a", [1], "sa", 40)
+    cache.put("b", [2], "sb", 40)
+    assert cache.get("a") is not None                     # a is now the most recent
+    cache.put("c", [3], "sc", 40)                         # over both limits: b goes
+    assert "b" not in cache and "a" in cache and "c" in cache
+    cache.put("huge", [4], "sh", 1000)                    # larger than the cache: not kept
+    assert "huge" not in cache and cache.bytes == 80 and cache.evictions == 1
+
+
+def test_grammars_are_compiled_once_and_bad_ones_fail_fast(engine, service):
+    good = "root ::= \"x\""
+    results = wait_all([service.submit(req("a", grammar=good)) for _ in range(3)])
+    assert all(r.status == llm_service.OK for r in results)
+    assert engine.compiled == [good]
+    bad = wait_all([service.submit(req("a", grammar="bad")) for _ in range(2)])
+    assert all(r.status == llm_service.ERROR and "invalid grammar" in r.error for r in bad)
+    assert engine.compiled == [good] and service.stats()["grammars"] == 1
+
+
+@pytest.mark.parametrize("field,value,why", [
+    ("client_id", "", "client_id"),
+    ("max_tokens", 0, "max_tokens"),
+    ("timeout", 0.0, "timeout"),
+    ("stop", ("",), "stop"),
+    ("suffix", "x" * 70_000, "longer"),
+])
+def test_invalid_requests_are_refused_at_the_boundary(service, field, value, why):
+    bad = req("a")
+    setattr(bad, field, value)
+    if field == "suffix":
+        bad.prefix = ""
+    ticket = service.submit(bad)
+    assert ticket.done.is_set() and ticket.result.status == llm_service.REFUSED
+    assert why in ticket.result.error
+
+
+def test_an_engine_failure_answers_error_and_the_worker_goes_on(engine, service):
+    def broken(*_a, **_k):
+        raise RuntimeError("llama exploded")
+
+    engine.complete, original = broken, engine.complete
+    result = wait_all([service.submit(req("a"))])[0]
+    assert result.status == llm_service.ERROR and "llama exploded" in result.error
+    engine.complete = original
+    assert wait_all([service.submit(req("a"))])[0].status == llm_service.OK
+
+
+def test_close_answers_queued_requests(engine):
+    engine.gate.clear()
+    svc = LlmService(engine)
+    first = svc.submit(req("a"))
+    assert engine.started.wait(5)
+    queued = svc.submit(req("b"))
+    closer = threading.Thread(target=svc.close, kwargs={"timeout": 5.0})
+    closer.start()
+    result = queued.wait(5)
+    assert result is not None and result.status == llm_service.REFUSED
+    engine.gate.set()
+    closer.join(10)
+    assert first.wait(5) is not None
