@@ -363,7 +363,16 @@ class Experiment:
                                 name: str, started: float, recorder) -> dict[str, Any]:
         from help_msgs.msg import HelpAck
 
-        time.sleep(0.5 if recorder is not None else 0.0)  # let the bag subscribe first
+        if recorder is not None:
+            # the request is volatile: record only once the bag's reader of /help/requests is
+            # matched with every robot (a fixed pause was too short on a loaded machine)
+            node_recorder = recorder[0]
+
+            def bag_listens() -> bool:
+                sub = node_recorder._subscriptions.get(names.HELP_REQUESTS)  # noqa: SLF001
+                return sub is not None and sub.get_publisher_count() >= len(self.robot_ids)
+
+            self.client.wait_for(bag_listens, 20.0, "the bag to subscribe /help/requests")
         # A camera frame per step: the pallet comes into view on the first one. Should that
         # frame be lost (a loaded machine), a further step brings another; the picker stays
         # blocked in front of the pallet meanwhile.
