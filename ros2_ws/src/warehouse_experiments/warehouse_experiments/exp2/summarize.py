@@ -60,6 +60,7 @@ def write_atomic_bytes(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as out:
             out.write(data)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -283,8 +284,8 @@ def markdown(analyses: Mapping[str, Mapping]) -> str:
                 f"\nROS path, awarded help executed by the real nodes: {ros['executed']} "
                 f"trials, realised = offered in {ros['matches']} (tau_help: "
                 f"{ros['tau_help_equal']}, tau_new: {ros['tau_new_equal']}); mismatched "
-                f"seeds: {ros['mismatched_seeds'] or 'none'}. Picker's first move after the "
-                f"award minus tau_help, in steps: {ros['requester_wait_minus_tau_help']}.")
+                f"seeds: {ros['mismatched_seeds'] or 'none'}. Picker's realised wait (steps it stood "
+                f"after the award) minus tau_help: {ros['requester_wait_minus_tau_help']}.")
         wait = a.get("requester_wait_vs_lift")
         if wait:
             lines.append(
