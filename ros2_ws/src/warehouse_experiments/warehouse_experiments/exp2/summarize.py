@@ -284,8 +284,9 @@ def markdown(analyses: Mapping[str, Mapping]) -> str:
                 f"\nROS path, awarded help executed by the real nodes: {ros['executed']} "
                 f"trials, realised = offered in {ros['matches']} (tau_help: "
                 f"{ros['tau_help_equal']}, tau_new: {ros['tau_new_equal']}); mismatched "
-                f"seeds: {ros['mismatched_seeds'] or 'none'}. Picker's realised wait (steps it stood "
-                f"after the award) minus tau_help: {ros['requester_wait_minus_tau_help']}.")
+                f"seeds: {ros['mismatched_seeds'] or 'none'}. Picker's realised wait (steps "
+                f"it stood after the award) minus tau_help: "
+                f"{ros['requester_wait_minus_tau_help']}.")
         wait = a.get("requester_wait_vs_lift")
         if wait:
             lines.append(
