@@ -331,11 +331,21 @@ class RobotAgent:
 
     def set_faults(self, **values: Any) -> list[Effect]:
         """TEST ONLY (the node accepts this only under the test flag)."""
+        applied = {}
         for key, value in values.items():
-            if hasattr(self.faults, key):
-                setattr(self.faults, key, type(getattr(self.faults, key))(value))
-        self._log("test_faults", **{k: getattr(self.faults, k) for k in values
-                                    if hasattr(self.faults, k)})
+            current = getattr(self.faults, key, None)
+            kind = type(current)
+            ok = current is not None and (isinstance(value, kind) or (
+                kind is float and isinstance(value, int) and not isinstance(value, bool)))
+            if kind in (int, float) and ok and not 0 <= value <= 1000:
+                ok = False
+            if not ok:
+                self._log("ignored", what="test fault", key=str(key)[:40],
+                          value=str(value)[:40])
+                continue
+            setattr(self.faults, key, kind(value))
+            applied[key] = kind(value)
+        self._log("test_faults", **applied)
         if not self.faults.hold_offers and self._held_offers:
             held, self._held_offers = self._held_offers, []
             for fields in held:

@@ -385,3 +385,12 @@ def test_stale_tokens_after_reset_are_ignored():
     bus.run("forklift_1", f1.reset("test", bus.now, "m"))
     bus.release_planner()                   # answers to calls made before the reset
     assert not bus.of("offer", "forklift_1")
+
+
+def test_malformed_test_faults_are_ignored():
+    bus = Bus()
+    agent = bus.agents["forklift_1"]
+    bus.run("forklift_1", agent.set_faults(hold_offers="false", drop_confirmations=-1,
+                                           nonsense=3, offer_delay=1))
+    assert agent.faults == Faults(offer_delay=1.0)
+    assert len(bus.of("ignored", "forklift_1", what="test fault")) == 3
