@@ -77,5 +77,6 @@ if [ -n "$first_bag" ]; then
   ros2 bag info "$first_bag"
   echo
   echo "Replay it with: scripts/replay_trial.sh $first_bag"
-  echo "  (and watch it from another shell: source scripts/env.sh; ros2 topic echo /help/requests)"
+  echo "  and watch it from another shell (source scripts/env.sh) on the domain the replay prints:"
+  echo "  ROS_DOMAIN_ID=<domain> ros2 topic echo /help/requests help_msgs/msg/HelpRequest"
 fi

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Start a planner, a simulator (if warehouse_sim is installed) and every robot of a fleet file,
-# each as its own process, in the current ROS domain (printed; default 0, set ROS_DOMAIN_ID to
-# choose one); Ctrl-C stops them all cleanly (robots first, then simulator and planner).
+# each as its own process; Ctrl-C stops them all cleanly (robots first, then simulator and
+# planner). The launcher prints the ROS domain it uses.
 #   scripts/launch_fleet.sh FLEET.yaml [--dry-run] [--log-dir DIR] [--grace SECONDS (5)]
 #                           [--settle SECONDS (1)] [--no-respawn]
 #     --dry-run      print the commands and exit
@@ -9,17 +9,27 @@
 #     --grace S      seconds each process gets to stop after SIGINT
 #     --settle S     seconds to wait after starting the planner and the simulator
 #     --no-respawn   do not restart processes that exit (default: restart with back-off)
-#   scripts/launch_fleet.sh -h|--help     print this text and exit
+#   scripts/launch_fleet.sh -h|--help     print this text and the launcher's options, exit
 # Example fleet: ros2_ws/src/warehouse_bringup/config/fleet_demo.yaml. Paths are taken from the
 # current directory.
 set -eo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+module=warehouse_bringup.fleet
 usage() { sed -n '2,/^set -eo/p' "${BASH_SOURCE[0]}" | sed -e '$d' -e 's/^# \{0,1\}//'; }
 for arg in "$@"; do
-  case "$arg" in -h|--help) usage; exit 0 ;; esac
+  case "$arg" in
+    -h|--help)
+      usage
+      if [ -f "$root/.venv/bin/activate" ]; then   # every option, from the launcher itself
+        # shellcheck disable=SC1091
+        source "$root/scripts/env.sh"
+        printf '\nAll options (python -m %s --help):\n' "$module"
+        python -m "$module" --help | sed 's/^/  /'
+      fi
+      exit 0 ;;
+  esac
 done
 if [ $# -lt 1 ]; then usage >&2; exit 2; fi
 # shellcheck disable=SC1091
 source "$root/scripts/env.sh"
-echo "[launch_fleet] ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0}" >&2
-exec python -m warehouse_bringup.fleet "$@"
+exec python -m "$module" "$@"

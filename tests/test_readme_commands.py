@@ -63,13 +63,17 @@ RULES: tuple[Rule, ...] = (
     Rule(r"^scripts/demo\.sh$", "skip",
          "the 3-trial demo (about a minute); tests/test_readme_commands.py runs its --help, "
          "the Exp2 tests run the trial runner"),
+    Rule(r"^scripts/demo\.sh --trials 1 --no-bags$", "skip",
+         "its flags by test_demo_* on stubbed trials; the real run by "
+         "test_demo_one_trial_without_bags (WAREHOUSE_HELP_README_DEMO=1)"),
     Rule(r"^scripts/demo\.sh ", "skip", "multi-process trials (15-60 s); options checked"),
     Rule(r"^scripts/test\.sh", "skip", "the whole test suite, which this test is part of"),
     Rule(r"^scripts/launch_fleet\.sh ", "skip", LONG_NODE),
     Rule(r"^scripts/launch_robot\.sh ", "skip", LONG_NODE),
     Rule(r"^scripts/run_trials\.sh ", "skip", LONG_RUN),
     Rule(r"^scripts/replay_trial\.sh ", "skip", "needs a recorded bag (run_trials.sh first)"),
-    Rule(r"^scripts/bench_(nl2ltl|planner|detector|help_latency) ", "skip", LONG_RUN),
+    Rule(r"^scripts/bench_(nl2ltl|planner|detector|help_latency|faults) ", "skip", LONG_RUN),
+    Rule(r"^scripts/fleet_keys\.sh ", "skip", "writes a keystore; its options are checked"),
 )
 
 
@@ -201,6 +205,88 @@ def test_options_of_skipped_script_commands_are_in_its_help(command: Command,
     assert not missing, f"{script} --help does not mention {missing}"
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("WAREHOUSE_HELP_README_DEMO"),
+                    reason="the real multi-process demo (15 s idle, minutes on a loaded machine); "
+                           "WAREHOUSE_HELP_README_DEMO=1 runs it")
+def test_demo_one_trial_without_bags(env: dict[str, str], tmp_path: Path) -> None:
+    """The issue's acceptance check: `scripts/demo.sh --no-bags --trials 1` exits 0."""
+    out = tmp_path / "demo"
+    proc = subprocess.run([str(SCRIPTS / "demo.sh"), "--no-bags", "--trials", "1", "--out",
+                           str(out)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=400)
+    assert proc.returncode == 0, f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    assert (out / "summary.json").is_file() and (out / "trial_000001.json").is_file()
+    assert not (out / "bags").exists()
+    assert f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}" in proc.stdout
+
+
+STUB_RUN_TRIALS = """#!/usr/bin/env bash
+# stub: record the arguments, write what the trial runner would
+printf '%s\\n' "$@" > "$STUB_LOG"
+out=""; bags=1
+while [ $# -gt 0 ]; do
+  case "$1" in --out) out=$2; shift 2 ;; --no-bags) bags=0; shift ;; *) shift ;; esac
+done
+mkdir -p "$out"; echo '{}' > "$out/summary.json"
+[ "$bags" = 0 ] || mkdir -p "$out/bags/trial_000001"
+"""
+
+
+@pytest.fixture
+def demo_copy(tmp_path: Path) -> tuple[Path, dict[str, str]]:
+    """demo.sh in a repository copy whose setup.sh, run_trials.sh and ros2 are stubs."""
+    root = tmp_path / "repo"
+    (root / "scripts").mkdir(parents=True)
+    (tmp_path / "bin").mkdir()
+    stubs = {root / "scripts" / "demo.sh": (SCRIPTS / "demo.sh").read_text(),
+             root / "scripts" / "setup.sh": "#!/usr/bin/env bash\n",
+             root / "scripts" / "env.sh": "",
+             root / "scripts" / "run_trials.sh": STUB_RUN_TRIALS,
+             tmp_path / "bin" / "ros2": "#!/usr/bin/env bash\necho \"stub ros2 $*\"\n"}
+    for path, text in stubs.items():
+        path.write_text(text)
+        path.chmod(0o755)
+    env = dict(os.environ, PATH=f"{tmp_path / 'bin'}:{os.environ['PATH']}",
+               STUB_LOG=str(tmp_path / "run_trials.args"))
+    return root, env
+
+
+def _demo(root: Path, env: dict[str, str], *args: str, cwd: Path | None = None):
+    return subprocess.run([str(root / "scripts" / "demo.sh"), *args], cwd=cwd or root, env=env,
+                          capture_output=True, text=True, timeout=30)
+
+
+def test_demo_no_bags_exits_0_and_passes_options_on(demo_copy) -> None:
+    root, env = demo_copy
+    proc = _demo(root, env, "--no-bags", "--trials", "1", "--horizon", "60")
+    assert proc.returncode == 0, proc.stderr
+    args = Path(env["STUB_LOG"]).read_text().split()
+    assert args == ["--trials", "1", "--seed", "1", "--out", str(root / "results" / "demo"),
+                    "--no-bags", "--horizon", "60"]
+    assert "stub ros2" not in proc.stdout
+
+
+def test_demo_out_is_taken_from_the_cwd_and_used_for_the_bag(demo_copy, tmp_path) -> None:
+    root, env = demo_copy
+    work = tmp_path / "work"
+    work.mkdir()
+    proc = _demo(root, env, "--out", "mine", "--trials=2", cwd=work)
+    assert proc.returncode == 0, proc.stderr
+    assert "--out\n" + str(work / "mine") + "\n" in Path(env["STUB_LOG"]).read_text()
+    assert f"stub ros2 bag info {work / 'mine' / 'bags' / 'trial_000001'}" in proc.stdout
+
+
+def test_demo_refuses_to_empty_a_foreign_folder(demo_copy, tmp_path) -> None:
+    root, env = demo_copy
+    foreign = tmp_path / "precious"
+    foreign.mkdir()
+    (foreign / "keep.txt").write_text("x")
+    proc = _demo(root, env, "--out", str(foreign))
+    assert proc.returncode == 2 and "refusing" in proc.stderr
+    assert (foreign / "keep.txt").is_file() and not Path(env["STUB_LOG"]).exists()
+
+
 def _help_in_a_copy(script: str, env: dict[str, str], tmp: Path) -> float:
     """Run ``--help`` of a copy of scripts/ in an empty repository (HOME there too); require
     that it exits 0 and creates nothing. Returns the seconds it took."""
@@ -287,22 +373,28 @@ def test_node_scripts_start_outside_the_venv(env: dict[str, str]) -> None:
 # --- Docker files (static: no Docker engine here) ---------------------------------------------
 
 def test_docker_compose_services() -> None:
+    """Every service builds the local image (never pulls); every node service stops cleanly."""
     compose = yaml.safe_load((ROOT / "docker" / "compose.yaml").read_text())
     packages = {p.name for p in (ROOT / "ros2_ws" / "src").iterdir() if p.is_dir()}
+    nodes = 0
     for name, service in compose["services"].items():
         assert service.get("pull_policy") == "build", name
-        assert service.get("init") is True, name
-        assert service.get("stop_signal") == "SIGINT", name
         assert service.get("build", {}).get("dockerfile") == "docker/Dockerfile", name
-        words = shlex.split(service["command"])
+        command = service["command"]
+        words = shlex.split(command) if isinstance(command, str) else list(command)
+        if words[:2] == ["ros2", "run"] or words[0].startswith("scripts/"):
+            nodes += 1
+            assert service.get("init") is True, name
+            assert service.get("stop_signal") == "SIGINT", name
         if words[:2] == ["ros2", "run"]:
             assert words[2] in packages, name
             assert _node_script(words[2], words[3]).is_file(), name
-        else:
+        elif words[0].startswith("scripts/"):
             assert (ROOT / words[0]).is_file(), name
         for word in words:
             for path in re.findall(r"/ws/(\S+\.yaml)", word):
                 assert (ROOT / path).is_file(), f"{name}: {path}"
+    assert nodes >= 4
 
 
 def test_dockerfile_layers_and_context() -> None:
