@@ -7,6 +7,9 @@
 # enforce: every recorded message's signature counter has been seen or is too old.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+case "${1:-}" in
+  -h|--help) sed -n '2,/^set -euo/p' "${BASH_SOURCE[0]}" | sed -e '$d' -e 's/^# \{0,1\}//'; exit 0 ;;
+esac
 [ "$#" -ge 1 ] || { echo "usage: $0 BAG_DIR [--rate R] [--loop] [--domain N]" >&2; exit 2; }
 [ -f "$ROOT/ros2_ws/install/local_setup.bash" ] || "$ROOT/scripts/setup.sh"
 domain=12        # help_common.domains.REPLAY_DEFAULT
