@@ -272,6 +272,55 @@ def test_detector_ignores_forged_world_state_and_signs_its_conflict(secure_sim):
                              (auth.detector_id("mobile_1"), auth.OPERATOR_ID)).ok
 
 
+def test_replayed_bag_leaves_the_live_simulator_alone(secure_sim, ros_domain, tmp_path):
+    """scripts/replay_trial.sh replays on its own domain by default; replayed onto the live
+    fleet's domain on purpose, a recorded genuine state is rejected as a replay."""
+    from rclpy.serialization import serialize_message
+
+    from help_common import domains
+    from ros2_lite import bag
+
+    h = secure_sim
+    topic = "/mobile_1/state"
+    assert h.call(h.control, h.control_request(Control.Request.RESET, h.operator)).success
+    h.wait(h.world("mobile_1 back at its start", lambda w: w.step == 0 and h.mobile_1()
+                   is not None and (h.mobile_1().cell.x, h.mobile_1().cell.y) == (7, 0)))
+    base = h.mobile_1().plan_revision
+    # live: a genuine state (recorded into the bag as it goes by), then a newer one
+    recorded = h.robot.sign(state(base + 1, [(7, 0), (7, 1)]), topic)
+    h.publish_once(RobotState, topic, recorded, STATE_QOS)
+    h.wait(h.world("the recorded state adopted", lambda w: h.mobile_1().plan_revision
+                   == base + 1))
+    newer = h.robot.sign(state(base + 2, [(7, 0), (7, 1), (7, 2)]), topic)
+    h.publish_once(RobotState, topic, newer, STATE_QOS)
+    h.wait(h.world("the newer state adopted", lambda w: h.mobile_1().plan_revision
+                   == base + 2))
+    bag_dir = tmp_path / "trial_bag"
+    with bag.BagRecorder(bag_dir, storage="mcap") as writer:
+        writer.add_topic(topic, "help_msgs/msg/RobotState", offered_qos=[STATE_QOS])
+        writer.write(topic, serialize_message(recorded), time.time_ns())
+    script = Path(__file__).resolve().parents[1] / "scripts" / "replay_trial.sh"
+    env = dict(h.group.env)
+    h.wait(predicate("the simulator's drop counters", lambda: "sim" in h.drops))
+    replays = h.count("sim", "replay")
+
+    # 1. by default the replay goes to its own domain: the live simulator sees nothing
+    if ros_domain != domains.REPLAY_DEFAULT:
+        default = h.group.start("replay_default", ["bash", str(script), str(bag_dir)], env=env)
+        h.wait(predicate("the default replay finished", lambda: default.poll() is not None),
+               timeout=120)
+        assert default.returncode == 0, default.log_tail()
+        assert f"ROS_DOMAIN_ID={domains.REPLAY_DEFAULT}" in default.log_text()
+        assert h.count("sim", "replay") == replays
+    # 2. replayed onto the live domain on purpose: dropped as a replay, nothing changes
+    live = h.group.start("replay_live", ["bash", str(script), str(bag_dir), "--domain",
+                                         str(ros_domain)], env=env)
+    h.wait(h.dropped("sim", "replay", replays + 1), timeout=120)
+    h.wait(predicate("the live replay finished", lambda: live.poll() is not None), timeout=120)
+    assert live.returncode == 0, live.log_tail()
+    assert h.mobile_1().plan_revision == base + 2 and len(h.mobile_1().plan) == 3
+
+
 # ---------------------------------------------------------------------- part 2: the fleet
 def _robot_node_signs() -> bool:
     import importlib.util

@@ -82,6 +82,7 @@ _NUMBERS = {"boolean": "?", "octet": "B", "byte": "B", "char": "B", "uint8": "B"
             "int64": "q", "float": "f", "float32": "f", "double": "d", "float64": "d"}
 _U32 = struct.Struct("<I")
 _PLANS: dict[type, list[tuple[str, str, object]]] = {}
+_FLAT: dict[type, tuple[tuple[str, ...], str] | None] = {}
 
 
 def _element_kind(slot: str) -> tuple[str, object]:
@@ -116,6 +117,19 @@ def _plan(cls: type) -> list[tuple[str, str, object]]:
     return plan
 
 
+def _flat(cls: type) -> tuple[tuple[str, ...], str] | None:
+    """(fields, struct codes) of a message type made only of numbers (GridCell), else None:
+    a sequence of them is packed in one call (plans are most of a state's bytes)."""
+    if cls not in _FLAT:
+        plan = _plan(cls)
+        if plan and all(kind == "num" for _, kind, _ in plan):
+            _FLAT[cls] = (tuple(name for name, _, _ in plan),
+                          "".join(detail.format[1:] for _, _, detail in plan))
+        else:
+            _FLAT[cls] = None
+    return _FLAT[cls]
+
+
 def _encode(msg, out: list[bytes], skip: str | None = None) -> None:
     for name, kind, detail in _plan(type(msg)):
         if name != skip:
@@ -143,6 +157,12 @@ def _encode_field(value, kind: str, detail, out: list[bytes]) -> None:
             out.append(raw)
     else:
         out.append(_U32.pack(len(value)))
+        flat = _flat(type(value[0])) if len(value) else None
+        if flat is not None:
+            names, codes = flat
+            out.append(struct.pack("<" + codes * len(value),
+                                   *[getattr(item, n) for item in value for n in names]))
+            return
         for item in value:
             _encode(item, out)
 

@@ -255,3 +255,21 @@ def test_cli_create_list_and_sign(tmp_path):
     assert msg.auth.signer_id == "operator"
     assert verifier.verify(msg, "/mobile_1/conflicts", ("mobile_1.detector", "operator")).ok
     assert json.loads((ks / "registry.json").read_text())["format"].startswith("warehouse")
+
+
+def test_canonical_bytes_survive_serialisation_and_repeat():
+    """Why auth has its own encoding: rmw's CDR bytes of one message vary between calls
+    (alignment padding is not initialised), the canonical bytes must not."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from help_msgs.msg import Region
+
+    msg = offer()
+    msg.help_regions = [Region(name="drop_site", cells=[GridCell(x=6, y=5)])]
+    msg.solve_seconds, msg.capabilities_used = 0.1, ["lift pallets", "ä"]
+    first = auth.canonical_bytes(msg, TOPIC)
+    assert all(auth.canonical_bytes(msg, TOPIC) == first for _ in range(2000))
+    copy = deserialize_message(serialize_message(msg), HelpOffer)
+    assert auth.canonical_bytes(copy, TOPIC) == first
+    copy.plan[1].y = 3
+    assert auth.canonical_bytes(copy, TOPIC) != first
