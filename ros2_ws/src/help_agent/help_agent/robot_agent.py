@@ -325,8 +325,10 @@ class RobotAgent:
         self._now = now
         self._withdraw(f"{self.robot_id} shut down")
         self._send_ack(self.helper.fail(f"{self.robot_id} shut down", now))
-        self.status = RobotStatus.OFFLINE
-        self._state()
+        self._help_done = None
+        self.current_request = ""
+        # an offline robot must not go on moving in the simulator: its last plan is a halt
+        self._adopt([self.cell], status=RobotStatus.OFFLINE, why="halt: shutdown")
         return self._drain()
 
     def set_faults(self, **values: Any) -> list[Effect]:

@@ -396,7 +396,7 @@ class RobotNode(Node):
         if not problem:
             return True
         sender = validation.sender_of(msg)
-        report = self.drops.drop(topic, sender, _mono())
+        report = self.drops.drop(topic, sender, _mono(), kind=problem.split(" ", 1)[0])
         if report is not None:
             self.get_logger().warning(f"dropped {report} bad message(s) on {topic} from "
                                       f"{sender}: {problem}")

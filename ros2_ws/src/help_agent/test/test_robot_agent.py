@@ -291,6 +291,7 @@ def test_helper_shutdown_tells_the_requester(bus):
     bus.run("forklift_1", bus.agents["forklift_1"].shutdown(bus.now))
     assert bus.acks(AckResult.FAILED, "forklift_1")
     assert bus.agents["forklift_1"].status == "offline"
+    assert bus.agents["forklift_1"].plan == [bus.agents["forklift_1"].cell]     # halted
     assert bus.session().winner == "forklift_2"
 
 

@@ -243,8 +243,8 @@ def sender_of(msg: Any) -> str:
 
 class DropLog:
     """Counts dropped messages and says when a drop should be logged: once per minute per
-    (topic, sender), with the number of drops since the last line, and at most ``max_lines``
-    lines per period in all (a flood under many sender ids). Bounded in memory."""
+    (topic, sender, kind of problem), with the number of drops since the last line, and at most
+    ``max_lines`` lines per period in all (a flood under many sender ids). Bounded in memory."""
 
     def __init__(self, period: float = 60.0, max_keys: int = 256, max_lines: int = 20) -> None:
         self.period = period
@@ -253,13 +253,15 @@ class DropLog:
         self._window: tuple[float, int] = (-math.inf, 0)
         self.total = 0
         self.by_topic: dict[str, int] = {}
-        self._last: OrderedDict[tuple[str, str], tuple[float, int]] = OrderedDict()
+        self._last: OrderedDict[tuple[str, str, str], tuple[float, int]] = OrderedDict()
 
-    def drop(self, topic: str, sender: str, now: float) -> int | None:
-        """Count one drop; the number of drops to report when a log line is due, else None."""
+    def drop(self, topic: str, sender: str, now: float, kind: str = "") -> int | None:
+        """Count one drop; the number of drops to report when a log line is due, else None.
+        ``kind``: what was wrong (e.g. the field name), so different problems of one sender
+        are each reported."""
         self.total += 1
         self.by_topic[topic] = self.by_topic.get(topic, 0) + 1
-        key = (topic, sender)
+        key = (topic, sender, kind)
         last, pending = self._last.pop(key, (-math.inf, 0))
         pending += 1
         start, lines = self._window

@@ -127,10 +127,11 @@ def test_drop_log_logs_once_per_sender_and_minute_and_stays_bounded():
     assert log.drop("offers", "a", 1.0) is None
     assert log.drop("offers", "a", 2.0) is None
     assert log.drop("offers", "a", 61.0) == 3          # the two suppressed ones are reported
+    assert log.drop("offers", "a", 61.0, kind="tau_help") == 1      # another problem
     assert log.drop("offers", "b", 61.5) == 1
-    assert log.drop("offers", "c", 62.0) == 1
-    assert log.drop("offers", "d", 62.0) is None        # the global line budget is spent
+    assert log.drop("offers", "c", 62.0) is None        # the global line budget is spent
+    assert log.drop("offers", "d", 62.0) is None
     for i in range(100):
         log.drop("offers", f"s{i}", 63.0)
     assert len(log._last) <= 4                           # noqa: SLF001
-    assert log.total == 107 and log.by_topic["offers"] == 107
+    assert log.total == 108 and log.by_topic["offers"] == 108
