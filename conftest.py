@@ -14,6 +14,35 @@ from pathlib import Path
 import pytest
 
 _WATCHED_ENV = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")
+#: A test is multi-process (``-m multiprocess``, rerun by ``scripts/test.sh --repeat N``) if it
+#: is marked so, uses one of these fixtures, or its module shows one of these signs of starting
+#: processes or talking DDS -- so that a module that forgot the marker is still rerun.
+_MULTIPROCESS_FIXTURES = frozenset({"ros_domain", "ros_env", "ros_context", "ros_node",
+                                    "process_group"})
+_MULTIPROCESS_HINTS = ("subprocess.Popen", "ProcessGroup", "rclpy.init", "FleetClient(",
+                       "TestNode(", "Experiment(", "fleet_helper", "launch_fleet")
+
+
+def _module_is_multiprocess(path: Path, cache: dict[Path, bool]) -> bool:
+    if path not in cache:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError:
+            text = ""
+        cache[path] = any(hint in text for hint in _MULTIPROCESS_HINTS)
+    return cache[path]
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Add the ``multiprocess`` marker wherever a test starts processes or uses DDS."""
+    cache: dict[Path, bool] = {}
+    for item in items:
+        if item.get_closest_marker("multiprocess"):
+            continue
+        path = Path(str(item.fspath))
+        if (_MULTIPROCESS_FIXTURES & set(getattr(item, "fixturenames", ()))
+                or _module_is_multiprocess(path, cache)):
+            item.add_marker(pytest.mark.multiprocess)
 
 
 def _testing():
@@ -28,7 +57,7 @@ def _testing():
 
 @pytest.fixture(scope="module")
 def ros_domain() -> Iterator[int]:
-    """A ROS domain id (50..101, the test block) no other test process on this machine uses meanwhile."""
+    """A ROS domain id (50..101, the test block) that no other test process uses meanwhile."""
     lease = _testing().allocate()
     try:
         yield lease.domain_id
