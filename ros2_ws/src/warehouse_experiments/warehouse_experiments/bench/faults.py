@@ -1,6 +1,6 @@
 """Fault benchmark: Experiment-2 trials through the real nodes, each with one injected fault.
 
-    scripts/bench_faults --trials 50 --seed 1 [--out results/faults] [--forklifts 4]
+    scripts/bench_faults --trials 50 --seed 1 [--out results/faults] [--forklifts 6]
 
 Per seeded trial one fault, drawn at random, hits a random protocol phase:
 
@@ -89,6 +89,7 @@ class FaultInjector:
         self.injected_at: float | None = None
         self.killed: set[str] = set()
         self.max_committed = 0
+        self.since = time.monotonic()     # messages of earlier trials are not this trial's
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -120,10 +121,13 @@ class FaultInjector:
         from help_msgs.msg import HelpAck
 
         client = self.bench.client
+        since = self.since
         with client.lock:
-            requests = [m for _, m in client.requests if m.requester_id == self.bench.requester]
-            offers = [m for _, m in client.offers if m.can_help]
-            commits = [a for _, a in client.acks if a.result == HelpAck.COMMITTED]
+            requests = [m for t, m in client.requests
+                        if t >= since and m.requester_id == self.bench.requester]
+            offers = [m for t, m in client.offers if t >= since and m.can_help]
+            commits = [a for t, a in client.acks
+                       if t >= since and a.result == HelpAck.COMMITTED]
         if self.fault == "helper_kill_before_commit" and offers:
             return offers[0].helper_id, None
         if self.fault == "helper_kill_after_commit" and commits:
@@ -189,6 +193,8 @@ class FaultBench:
         self._relay_subs: list[Any] = []
         self._timers: list[threading.Timer] = []
         self.killed_pids: set[int] = set()
+        self._flood_pubs: list[tuple[type, Any]] = []
+        self._make_fault_endpoints()
 
     def say(self, text: str) -> None:
         print(f"[bench_faults] {text}", flush=True)
@@ -242,19 +248,24 @@ class FaultBench:
 
     # -- message faults ---------------------------------------------------------------------
 
-    def start_relay(self) -> None:
-        """Re-publish every confirmation and ack twice, 0.2 s and 0.6 s late."""
+    def _make_fault_endpoints(self) -> None:
+        """Publishers and relay subscriptions, created once: entities must not be created or
+        destroyed from the injector thread while the client's executor waits on them."""
         from help_common import names
         from help_common.qos import PROTOCOL_QOS
-        from help_msgs.msg import HelpAck, HelpConfirmation
+        from help_msgs.msg import HelpAck, HelpConfirmation, HelpOffer, HelpRequest
 
         node = self.client.node
-        self._relay_on = True
+        self._flood_pubs = [(HelpRequest, node.create_publisher(
+            HelpRequest, names.HELP_REQUESTS, PROTOCOL_QOS))]
         for robot in self.experiment.robot_ids:
-            for msg_type, topic in ((HelpConfirmation, names.CONFIRMATIONS),
-                                    (HelpAck, names.ACKS)):
+            for msg_type, topic in ((HelpOffer, names.OFFERS), (HelpAck, names.ACKS),
+                                    (HelpConfirmation, names.CONFIRMATIONS)):
                 full = names.robot_topic(robot, topic)
                 pub = node.create_publisher(msg_type, full, PROTOCOL_QOS)
+                self._flood_pubs.append((msg_type, pub))
+                if msg_type is HelpOffer:
+                    continue
 
                 def relay(msg, pub=pub) -> None:
                     if not self._relay_on:
@@ -264,30 +275,21 @@ class FaultBench:
                         t.daemon = True
                         t.start()
 
-                self._relay_subs.append((node.create_subscription(msg_type, full, relay,
-                                                                  PROTOCOL_QOS), pub))
+                self._relay_subs.append(node.create_subscription(msg_type, full, relay,
+                                                                 PROTOCOL_QOS))
+
+    def start_relay(self) -> None:
+        """Re-publish every confirmation and ack twice, 0.2 s and 0.6 s late."""
+        self._relay_on = True
 
     def stop_relay(self) -> None:
         self._relay_on = False
-        for sub, pub in self._relay_subs:
-            self.client.node.destroy_subscription(sub)
-            self.client.node.destroy_publisher(pub)
-        self._relay_subs.clear()
 
     def flood(self, seconds: float) -> None:
         """Malformed protocol messages on every robot's inboxes and the request broadcast."""
-        from help_common import names
-        from help_common.qos import PROTOCOL_QOS
         from help_msgs.msg import HelpAck, HelpConfirmation, HelpOffer, HelpRequest
 
-        node = self.client.node
-        pubs = [(HelpRequest, node.create_publisher(HelpRequest, names.HELP_REQUESTS,
-                                                    PROTOCOL_QOS))]
-        for robot in self.experiment.robot_ids:
-            for msg_type, topic in ((HelpOffer, names.OFFERS), (HelpAck, names.ACKS),
-                                    (HelpConfirmation, names.CONFIRMATIONS)):
-                pubs.append((msg_type, node.create_publisher(
-                    msg_type, names.robot_topic(robot, topic), PROTOCOL_QOS)))
+        pubs = self._flood_pubs
         bad_ids = ["x/y", "", "a" * 300, "../etc", "bad id", "9lives", "__x"]
         rng = random.Random(0)
         end = time.monotonic() + seconds
@@ -295,9 +297,13 @@ class FaultBench:
         while time.monotonic() < end:
             for msg_type, pub in pubs:
                 msg = msg_type()
-                for attr in ("request_id", "requester_id", "helper_id"):
-                    if hasattr(msg, attr):
-                        setattr(msg, attr, rng.choice(bad_ids + ["forklift_1", "picker_1"]))
+                # bad ids everywhere, real ones only where they address a real inbox; request
+                # ids never collide with genuine ones (the observer tells them apart)
+                msg.request_id = rng.choice(bad_ids) + "-flood"
+                if hasattr(msg, "requester_id"):
+                    msg.requester_id = rng.choice(bad_ids)
+                if hasattr(msg, "helper_id"):
+                    msg.helper_id = rng.choice(bad_ids + list(self.experiment.robot_ids))
                 if isinstance(msg, HelpOffer):
                     msg.can_help = True
                     msg.tau_help = rng.choice([-5, -2**31, 2**31 - 1])
@@ -314,8 +320,6 @@ class FaultBench:
                 pub.publish(msg)
                 sent += 1
             time.sleep(0.01)
-        for _, pub in pubs:
-            node.destroy_publisher(pub)
         self.say(f"flood: {sent} malformed messages in {seconds:g} s")
 
     # -- one trial --------------------------------------------------------------------------
@@ -346,7 +350,8 @@ class FaultBench:
         record.injected = injector.injected_at is not None
         record.target = injector.record_target
         record.max_committed = injector.max_committed
-        record.recovery_seconds = self._recovery(injector)
+        record.recovery_seconds = self._recovery(injector, time.monotonic()
+                                                 if record.cleared else None)
         # the requester must not stay blocked: give it one bidding window to settle
         deadline = time.monotonic() + self.bidding_window
         while time.monotonic() < deadline:
@@ -365,16 +370,19 @@ class FaultBench:
         record.seconds = round(time.monotonic() - started, 2)
         return record
 
-    def _recovery(self, injector: FaultInjector) -> float | None:
+    def _recovery(self, injector: FaultInjector, cleared_at: float | None) -> float | None:
+        """Fault -> the first COMMITTED of a surviving helper after it, or -> the conflict
+        cleared, whichever came first (None: neither happened)."""
         from help_msgs.msg import HelpAck
 
         if injector.injected_at is None:
             return None
         with self.client.lock:
-            commits = [(t, a) for t, a in self.client.acks
+            commits = [t for t, a in self.client.acks
                        if a.result == HelpAck.COMMITTED and t >= injector.injected_at
                        and a.helper_id not in injector.killed]
-        return round(commits[0][0] - injector.injected_at, 3) if commits else None
+        moments = commits[:1] + ([cleared_at] if cleared_at is not None else [])
+        return round(min(moments) - injector.injected_at, 3) if moments else None
 
     def close(self) -> None:
         self.experiment.close()
@@ -431,8 +439,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=50)
     parser.add_argument("--seed", type=int, default=1, help="seed of the first trial")
     parser.add_argument("--out", type=Path, default=Path("results/faults"))
-    parser.add_argument("--forklifts", type=int, default=4)
-    parser.add_argument("--bidding-window", type=float, default=4.0)
+    parser.add_argument("--forklifts", type=int, default=6,
+                        help="forklifts in the fleet (Experiment 2 uses 6)")
+    parser.add_argument("--bidding-window", type=float, default=8.0,
+                        help="seconds a request collects offers (as scripts/run_trials.sh)")
     parser.add_argument("--horizon", type=int, default=80)
     parser.add_argument("--domain", type=int, default=None,
                         help="ROS domain id of the benchmark's fleet (default: $ROS_DOMAIN_ID, "
