@@ -107,8 +107,8 @@ class FaultInjector:
         client = self.bench.client
         with client.lock:
             states = dict(client.states)
-            requests = [m.request_id for _, m in client.requests
-                        if m.requester_id == self.bench.requester]
+            requests = [m.request_id for t, m in client.requests
+                        if t >= self.since and m.requester_id == self.bench.requester]
         if not requests:
             return 0
         rid = requests[-1]
