@@ -87,7 +87,8 @@ def test_each_trial_is_recorded_as_a_bag(trials):
         counts = info.counts()
         assert counts.get("/help/requests", 0) >= 1
         assert counts.get("/picker_1/help/offers", 0) == len(record["offers"])
-        assert counts.get("/world/state", 0) >= record["execution_steps"]
+        assert counts.get("/world/state", 0) >= record["execution_steps"], (
+            record["trial"], counts.get("/world/state", 0), record["execution_steps"])
         assert counts.get("/picker_1/help/acks", 0) >= 1
 
 
