@@ -74,7 +74,9 @@ def check_mode(mode: str) -> str:
 def type_name(msg: object) -> str:
     """``help_msgs/msg/RobotState`` for a RobotState instance."""
     cls = type(msg)
-    return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+    parts = cls.__module__.split(".")
+    kind = parts[1] if len(parts) > 2 else "msg"
+    return f"{parts[0]}/{kind}/{cls.__name__}"
 
 
 _NUMBERS = {"boolean": "?", "octet": "B", "byte": "B", "char": "B", "uint8": "B", "int8": "b",

@@ -2,7 +2,8 @@
 
 Per message type: the canonical encoding alone, ``Signer.sign`` (encoding + Ed25519 signature)
 and ``Verifier.verify`` (all checks + encoding + Ed25519 verification), median over repeats of
-``--n`` messages each, in microseconds per message, on this machine's CPU.
+``--n`` messages each, in microseconds of this thread's CPU time per message (CPU time, not wall
+time, so that other processes on a shared machine do not inflate it).
 """
 
 from __future__ import annotations
@@ -49,10 +50,10 @@ def world_state(robots: int = 7, cells: int = 50) -> WorldState:
 def _per_message_us(action: Callable[[object], object], messages: list, repeats: int) -> float:
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.thread_time()
         for msg in messages:
             action(msg)
-        times.append((time.perf_counter() - start) / len(messages) * 1e6)
+        times.append((time.thread_time() - start) / len(messages) * 1e6)
     return statistics.median(times)
 
 
@@ -83,6 +84,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = [bench("RobotState, 100-cell plan", robot_state(100), args.n, args.repeats),
             bench("HelpOffer, 40-cell plan", help_offer(40), args.n, args.repeats),
             bench("WorldState, 7 robots x 50 cells", world_state(7, 50), args.n, args.repeats)]
+    print("CPU µs per message (median of repeats)")
     print("| message | CDR bytes | encode µs | sign µs | verify µs | sign + verify µs |")
     print("|---|---:|---:|---:|---:|---:|")
     for r in rows:

@@ -278,10 +278,17 @@ def fill_message(msg: Any, values: dict[str, Any]) -> Any:
 
 
 def message_type(name: str) -> type:
-    """``help_msgs/msg/Conflict`` or ``help_msgs/Conflict`` -> the class."""
+    """``help_msgs/msg/Conflict``, ``help_msgs/Conflict`` or a service request such as
+    ``help_msgs/srv/Control_Request`` -> the class."""
     import importlib
 
     parts = name.split("/")
     if len(parts) not in (2, 3):
         raise ValueError(f"not a message type: {name!r}")
-    return getattr(importlib.import_module(f"{parts[0]}.msg"), parts[-1])
+    kind = parts[1] if len(parts) == 3 else "msg"
+    if kind not in ("msg", "srv"):
+        raise ValueError(f"not a message type: {name!r}")
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.{kind}"), parts[-1])
+    except (ImportError, AttributeError):
+        raise ValueError(f"unknown message type {name!r}") from None
