@@ -59,6 +59,8 @@ RULES: tuple[Rule, ...] = (
     Rule(r"^ros2_ws/install/stl_planner/lib/stl_planner/planner_node --ros-args", "smoke"),
     Rule(r"^ros2 (run|launch) ", "skip", SYSTEM_ROS),
     Rule(r"^ros2 (topic|node|service|param|bag) ", "skip", LIVE),
+    Rule(r"^python -m help_common\.keystore ", "skip",
+         "needs a fleet keystore and a live fleet; tests/test_security_fleet.py covers it"),
     Rule(r"^docker ", "skip", "no Docker engine here; see test_docker_* for the static checks"),
     Rule(r"^scripts/demo\.sh$", "skip",
          "the 3-trial demo (about a minute); tests/test_readme_commands.py runs its --help, "
@@ -94,14 +96,21 @@ def readme_commands(text: str) -> list[Command]:
     """The commands of every ```bash block of ``text``."""
     commands: list[Command] = []
     for block in re.findall(r"^```bash\n(.*?)^```", text, flags=re.S | re.M):
+        pending = ""
         for line in re.sub(r"\\\n[ \t]*", " ", block).splitlines():
-            words = shlex.split(line, comments=True)
+            pending = f"{pending}\n{line}" if pending else line
+            try:
+                words = shlex.split(pending, comments=True)
+            except ValueError:  # a quoted argument goes on in the next line
+                continue
+            pending = ""
             env = []
             while words and re.fullmatch(r"[A-Z_][A-Z0-9_]*=\S*", words[0]):
                 key, _, value = words.pop(0).partition("=")
                 env.append((key, value))
             if words:
                 commands.append(Command(tuple(words), tuple(env)))
+        assert not pending, f"README bash block with an unclosed quote: {pending!r}"
     return commands
 
 
