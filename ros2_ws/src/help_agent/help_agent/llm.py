@@ -209,6 +209,94 @@ class LlamaCppModel:
         with self._lock:
             return len(self._llama.tokenize(text.encode("utf-8"), add_bos=False, special=False))
 
+    #: Greedy decoding checks this many best tokens against the grammar before it falls back
+    #: to masking the whole vocabulary (Gemma's 262k tokens make that the costly step).
+    GREEDY_CANDIDATES = 32
+
+    def _greedy(self, tokens: Sequence[int], common: int, grammar: Any, max_tokens: int,
+                stop: Sequence[str], should_stop: Any) -> tuple[str, int, bool]:
+        """Greedy completion whose grammar check looks at the best tokens first.
+
+        Same answer as masking the vocabulary with the grammar and taking the best token: the
+        best token the grammar accepts is found among the top candidates, and only when none of
+        them is accepted is the whole vocabulary masked. Returns (text, tokens, cut).
+        """
+        import numpy as np
+        from llama_cpp import _internals
+
+        llama_cpp = self._llama_cpp
+        llama = self._llama
+        ctx = llama.ctx
+        vocab = llama_cpp.llama_model_get_vocab(llama.model)
+        n_vocab = llama.n_vocab()
+        keep = min(common, len(tokens) - 1)          # the last prompt token yields the logits
+        llama.n_tokens = keep
+        llama.eval(list(tokens[keep:]))
+        sampler = None
+        if grammar is not None:
+            sampler = llama_cpp.llama_sampler_init_grammar(
+                vocab, grammar._grammar.encode("utf-8"), grammar._root.encode("utf-8"))
+            if not sampler:
+                raise ValueError("llama.cpp rejected the grammar")
+        one = (llama_cpp.llama_token_data * 1)()
+        one_array = llama_cpp.llama_token_data_array(data=one, size=1, selected=-1,
+                                                     sorted=False)
+        full = None
+
+        def allowed(token: int) -> bool:
+            one[0].id = token
+            one[0].logit = 0.0
+            one[0].p = 0.0
+            one_array.size = 1
+            llama_cpp.llama_sampler_apply(sampler, ctypes.byref(one_array))
+            return one[0].logit != -math.inf
+
+        out: list[int] = []
+        text = ""
+        cut = False
+        try:
+            for _ in range(max_tokens):
+                if should_stop():
+                    cut = True
+                    break
+                logits = np.ctypeslib.as_array(llama_cpp.llama_get_logits_ith(ctx, -1),
+                                               shape=(n_vocab,))
+                k = self.GREEDY_CANDIDATES
+                best = np.argpartition(-logits, k)[:k]
+                best = best[np.argsort(-logits[best], kind="stable")]
+                token = None
+                if sampler is None:
+                    token = int(best[0])
+                else:
+                    for candidate in best:
+                        if allowed(int(candidate)):
+                            token = int(candidate)
+                            break
+                    if token is None:                  # mask the whole vocabulary
+                        if full is None:
+                            full = _internals.LlamaTokenDataArray(n_vocab=n_vocab)
+                        full.copy_logits(logits)
+                        llama_cpp.llama_sampler_apply(sampler, ctypes.byref(full.candidates))
+                        masked = full.candidates_data.logit[: full.candidates.size]
+                        if not np.isfinite(masked).any():
+                            raise ValueError("the grammar allows no next token")
+                        token = int(full.candidates_data.id[int(np.argmax(masked))])
+                if llama_cpp.llama_vocab_is_eog(vocab, token):
+                    break
+                if sampler is not None:
+                    llama_cpp.llama_sampler_accept(sampler, token)
+                out.append(token)
+                text = llama.detokenize(out).decode("utf-8", errors="ignore")
+                hit = [text.index(s) for s in stop if s in text]
+                if hit:
+                    text = text[: min(hit)]
+                    break
+                llama.eval([token])
+        finally:
+            if sampler is not None:
+                llama_cpp.llama_sampler_free(sampler)
+        return text, len(out), cut
+
     # ---------------------------------------------------------------- llm_service.Engine
     # Used by llm_node's single worker thread (help_agent.llm_service): explicit prefix states,
     # so that prompts of different kinds and robots, interleaved, all start from a cached prefix.
@@ -286,6 +374,15 @@ class LlamaCppModel:
             tokens = self.tokenize_prompt(prompt)
             common = self._common_prefix(tokens)
             evaluated = max(len(tokens) - common, 1)
+            if temperature <= 0.0:
+                try:
+                    text, n_out, cut = self._greedy(tokens, common, grammar, max_tokens, stop,
+                                                    should_stop)
+                except (ValueError, RuntimeError) as exc:
+                    raise LanguageModelError(f"{self.name}: generation failed: {exc}") from exc
+                return Completion(text=text, prompt_tokens=len(tokens),
+                                  prompt_eval_tokens=evaluated, completion_tokens=n_out,
+                                  stopped_by_deadline=cut)
             try:
                 result = self._llama.create_completion(
                     prompt, max_tokens=max_tokens, temperature=temperature, top_k=40,

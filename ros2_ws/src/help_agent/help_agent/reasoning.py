@@ -235,7 +235,9 @@ class TemplateReasoner:
 
 # --------------------------------------------------------------------------- LLM backend
 
-_TEXT_RULE = 'text ::= [A-Za-z0-9 ,;:()\'_-]{2,110} "."?'
+#: Free text of an answer: short, because every generated token costs a forward pass of the
+#: shared model while other robots wait in its queue (the offer's facts are added afterwards).
+_TEXT_RULE = 'text ::= [A-Za-z0-9 ,;:()\'_-]{2,60} "."?'
 _CAPS_RULES = (
     'caps ::= cap ("; " cap){0,3}\n'
     "cap ::= " + " | ".join(f'"{p}"' for p in CAPABILITY_PHRASES.values())
@@ -267,14 +269,14 @@ CAN_EXAMPLES: tuple[tuple[str, str, str], ...] = (
     ("forklift at (2, 9); capabilities: can navigate; can lift pallets",
      "mobile_1 is blocked by a pallet at (7, 4); required: lift pallets",
      " yes\nuses: lift pallets; navigate\n"
-     "offer: I am a forklift at (2, 9) and will lift the pallet at (7, 4) out of the aisle.\n"),
+     "offer: I will lift the pallet at (7, 4) out of the aisle.\n"),
     ("mobile_picker at (0, 0); capabilities: can navigate; cannot lift pallets",
      "mobile_2 is blocked by a pallet at (10, 5); required: lift pallets",
      " no\nreason: I cannot lift pallets.\n"),
     ("forklift at (14, 1); capabilities: can navigate; can lift pallets",
      "picker_3 is blocked by a box at (4, 3); required: lift pallets",
      " yes\nuses: lift pallets\n"
-     "offer: I am a forklift at (14, 1) and can move the box at (4, 3) away.\n"),
+     "offer: I can move the box at (4, 3) away.\n"),
 )
 
 #: Token budget of the offer -> STL translation (a help task is short).
@@ -521,7 +523,7 @@ def _client_id_from_argv(argv: Sequence[str]) -> str:
 def make_reasoner(backend: str, *, model_path: str = "", model: Any = None,
                   log: LogFn | None = None, n_ctx: int = 2048,
                   n_threads: int | None = None, client_id: str = "", service: str = "",
-                  timeout: float = 30.0) -> Reasoner:
+                  timeout: float = 60.0) -> Reasoner:
     """Reasoner for ``backend``.
 
     ``llm`` asks llm_node's Generate ``service`` (default ``names.LLM_SERVICE``) as

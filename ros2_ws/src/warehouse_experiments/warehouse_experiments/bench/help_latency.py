@@ -9,7 +9,12 @@ requester, and time (on the client's clock, from message receipt)
 * request  -> COMMITTED  (the winner's acknowledgement).
 
 It also reports the mean time per helper spent in reasoning (``llm`` events) and in the planner
-(``planned`` events). Run: ``scripts/bench_help_latency [--backend both] [--rounds 3]``.
+(``planned`` events). With ``--backend llm`` one shared ``llm_node`` serves every robot; each
+helper LLM call is then split into its wait in llm_node's queue and its time in the model, with
+the prompt tokens it evaluated (the rest came from a cached prefix). ``llm-local`` is the old
+path: a model in every robot process. The issue-#13 targets (median request->ACCEPT <= 8 s,
+p95 <= 12 s with the LLM; template as fast as before, 0.17 s) are printed with the result.
+Run: ``scripts/bench_help_latency [--backend template|llm|llm-local|both] [--rounds 3]``.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from help_common import names
 from help_common.capabilities import default_capabilities
 from warehouse_bringup import fleet as fleet_file
 
@@ -32,6 +38,8 @@ X_C = (7, 4)
 REQUESTER = "mobile_1"
 HELPER_CELLS = [(0, 9), (14, 9), (14, 0), (0, 0), (4, 8), (10, 1), (12, 8), (2, 1)]
 HELPER_TASKS = ["F(dock_west)", "", "F(dock_north)", "", "F(staging_west)", "", "", ""]
+#: Issue #13: request -> ACCEPT targets (seconds) per backend: (median, p95).
+TARGETS = {"llm": (8.0, 12.0), "template": (0.17 * 1.5, None)}
 
 
 def fleet_spec(helpers: int, horizon: int, llm_threads: int) -> dict:
@@ -56,12 +64,33 @@ def _stats(values: Sequence[float]) -> str:
         return "n/a"
     mean = statistics.fmean(values)
     sd = statistics.stdev(values) if len(values) > 1 else 0.0
-    return f"{mean:7.2f} ± {sd:5.2f}  (min {min(values):.2f}, max {max(values):.2f})"
+    return (f"{mean:7.2f} ± {sd:5.2f}  (median {statistics.median(values):.2f}, p95 "
+            f"{_p95(values):.2f}, min {min(values):.2f}, max {max(values):.2f})")
+
+
+def _p95(values: Sequence[float]) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(round(0.95 * (len(ordered) - 1))))]
+
+
+def target_lines(backend: str, accept: Sequence[float]) -> list[str]:
+    """'met'/'NOT met' lines for the issue-#13 targets of ``backend``."""
+    if backend not in TARGETS or not accept:
+        return []
+    median_max, p95_max = TARGETS[backend]
+    median, p95 = statistics.median(accept), _p95(accept)
+    lines = [f"  target median request->ACCEPT <= {median_max:.2f} s: {median:.2f} s "
+             f"{'met' if median <= median_max else 'NOT met'}"]
+    if p95_max is not None:
+        lines.append(f"  target p95 request->ACCEPT <= {p95_max:.2f} s: {p95:.2f} s "
+                     f"{'met' if p95 <= p95_max else 'NOT met'}")
+    return lines
 
 
 def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float) -> dict:
     client.reset_all()
     time.sleep(0.5)
+    first_event = len(client.events)
     t0 = time.monotonic()
     client.raise_conflict(REQUESTER, conflict_id, X_C)
     request = client.request_of(REQUESTER, timeout=timeout)
@@ -73,8 +102,9 @@ def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float) -
     t_com = client.first_time("acks", lambda m: m.request_id == rid and m.result == 1)
     client.wait_for(lambda: len(client.answers(rid)) == len(helper_ids), 30, "every answer")
     answers = client.answers(rid)
-    llm = [e["seconds"] for e in client.events
-           if e.get("event") == "llm" and e.get("robot") in helper_ids and "seconds" in e]
+    llm_events = [e for e in list(client.events)[first_event:] if e.get("event") == "llm"
+                  and e.get("robot") in helper_ids and "seconds" in e]
+    llm = [e["seconds"] for e in llm_events]
     plan = [e["seconds"] for e in client.events
             if e.get("event") == "planned" and e.get("robot") in helper_ids
             and str(e.get("what", "")).startswith("offer")]
@@ -82,17 +112,28 @@ def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float) -
     return {"conflict_to_request": t_req - t0, "request_to_accept": t_acc - t_req,
             "request_to_committed": t_com - t_req, "winner": ack.helper_id,
             "offers": sum(o.can_help for o in answers.values()), "llm_seconds": llm,
+            "llm_queue_seconds": [e["queue_seconds"] for e in llm_events
+                                  if "queue_seconds" in e],
+            "llm_model_seconds": [e["model_seconds"] for e in llm_events
+                                  if "model_seconds" in e],
+            "llm_prompt_eval_tokens": [e["prompt_eval_tokens"] for e in llm_events
+                                       if "prompt_eval_tokens" in e],
+            "llm_prompt_tokens": [e.get("prompt_tokens", 0) for e in llm_events
+                                  if "prompt_eval_tokens" in e],
             "plan_seconds": plan, "stl_sources": sources}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench_help_latency", description=__doc__.split("\n")[0])
-    ap.add_argument("--backend", choices=["template", "llm", "both"], default="both")
+    ap.add_argument("--backend", choices=["template", "llm", "llm-local", "both"],
+                    default="both", help="both = template and llm (the shared llm_node)")
     ap.add_argument("--helpers", type=int, default=6)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--horizon", type=int, default=30)
     ap.add_argument("--llm-threads", type=int, default=1,
-                    help="llama.cpp threads per robot (robots reason in parallel)")
+                    help="llama.cpp threads per robot for llm-local (robots reason in parallel)")
+    ap.add_argument("--node-threads", type=int, default=0,
+                    help="llama.cpp threads of the shared llm_node (0 = every core)")
     ap.add_argument("--timeout", type=float, default=600.0, help="per round (s)")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = ap.parse_args(argv)
@@ -105,7 +146,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     logs = Path(tempfile.mkdtemp(prefix="bench_help_latency_"))
     procs = []
-    for p in fleet_file.processes(spec):
+    specs = fleet_file.processes(spec)
+    if "llm" in backends:       # robots switch to llm at run time: start the shared model now
+        specs.append(fleet_file.ProcessSpec("llm_node", [
+            sys.executable, "-m", "help_agent.llm_node", "--ros-args", "-r",
+            f"__ns:=/{names.LLM_NAMESPACE}", "-p", f"n_threads:={args.node_threads}"], "llm"))
+    for p in specs:
         out = (logs / f"{p.name}.log").open("w")
         procs.append(subprocess.Popen(p.argv, env=env, stdout=out, stderr=subprocess.STDOUT))
     helper_ids = [r["id"] for r in spec.robots if r["id"] != REQUESTER]
@@ -149,7 +195,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         llm = [s for r in rounds for s in r["llm_seconds"]]
         plan = [s for r in rounds for s in r["plan_seconds"]]
         print(f"  {'helper LLM call':22s} {_stats(llm)} s  ({len(llm)} calls)")
+        queue = [s for r in rounds for s in r.get("llm_queue_seconds", [])]
+        model = [s for r in rounds for s in r.get("llm_model_seconds", [])]
+        if queue:
+            print(f"  {'  of it llm_node queue':22s} {_stats(queue)} s")
+            print(f"  {'  of it in the model':22s} {_stats(model)} s")
+            evaluated = [s for r in rounds for s in r.get("llm_prompt_eval_tokens", [])]
+            prompt = [s for r in rounds for s in r.get("llm_prompt_tokens", [])]
+            print(f"  {'  prompt tokens':22s} {sum(evaluated)} evaluated of {sum(prompt)} "
+                  f"(the rest from cached prefixes)")
         print(f"  {'helper planner call':22s} {_stats(plan)} s  ({len(plan)} calls)")
+        for line in target_lines(backend, [r["request_to_accept"] for r in rounds]):
+            print(line)
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0 if results else 1
