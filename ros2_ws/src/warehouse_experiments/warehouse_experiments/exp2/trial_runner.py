@@ -171,6 +171,8 @@ class Experiment:
         self.max_steps = max_steps
         self.record_bags = record_bags
         self.step_pause = step_pause
+        # model calls are queued through one shared llm_node: give reasoning time to finish
+        self.llm_slack = 0.0 if llm_backend == "template" else 120.0
         self.domain_id = domain_id if domain_id is not None else int(
             os.environ.get("ROS_DOMAIN_ID", "0"))
         (out_dir / "maps").mkdir(parents=True, exist_ok=True)
@@ -381,7 +383,7 @@ class Experiment:
         for _ in range(5):
             self._sim_step()
             try:
-                request = self.client.request_of(REQUESTER, timeout=6.0)
+                request = self.client.request_of(REQUESTER, timeout=6.0 + self.llm_slack)
                 break
             except TimeoutError:
                 continue
@@ -398,7 +400,8 @@ class Experiment:
                       and e.get("event") == "no_feasible_offer"]
             return failed[0] if failed else None
 
-        outcome = self.client.wait_for(decided, 90.0, f"the award of {rid}")
+        outcome = self.client.wait_for(decided, 90.0 + 2 * self.llm_slack,
+                                       f"the award of {rid}")
         decided_at = time.monotonic()
         winner = outcome.helper_id if isinstance(outcome, HelpAck) else None
         offers = [offer_record(m, i) for i, m in enumerate(
@@ -539,7 +542,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1, help="seed of the first trial")
     parser.add_argument("--strategies", default="optimal,closest,first")
     parser.add_argument("--out", type=Path, default=Path("results/exp2"))
-    parser.add_argument("--llm-backend", default="template", choices=("template", "llm"))
+    parser.add_argument("--llm-backend", default="template",
+                        choices=("template", "llm", "llm-local"),
+                        help="llm: one shared llm_node serves every robot; llm-local: a model "
+                             "in each robot process")
     parser.add_argument("--bidding-window", type=float, default=8.0)
     parser.add_argument("--horizon", type=int, default=80,
                         help="planning horizon H (two random pnp jobs on this map can need "
