@@ -406,9 +406,26 @@ def test_malformed_flood_kills_no_robot(fleet, expected):
     pubs = [req_pub, conf_pub, offer_pub, ack_pub, conflict_pub]
     obs.wait_for(lambda: all(p.get_subscription_count() > 0 for p in pubs), 20,
                  "the robots to subscribe the flood's topics")
-    req_pub.publish(HelpRequest(request_id="r-1", requester_id="x/y"))
-    conf_pub.publish(HelpConfirmation(request_id="r-1", requester_id=REQUESTER,
-                                      helper_id="forklift_1"))          # decision 0
+
+    def reported(robot: str, words: str, publish) -> None:
+        """Publish (again, under a fresh sender id) until ``robot`` reports the drop: the
+        first messages after matching may still be lost to discovery."""
+        tries = iter(range(1000))
+
+        def seen() -> bool:
+            if any(words in e["reason"] for e in obs.robot_events(robot, "dropped")):
+                return True
+            publish(next(tries))
+            return False
+
+        obs.wait_for(seen, 30, f"{robot} to drop a message with {words!r}")
+
+    # the two observations of the issue: a requester id that is no name segment (it killed
+    # both pickers), a confirmation with decision 0 (it killed forklift_1)
+    reported("mobile_2", "not a valid id", lambda i: req_pub.publish(
+        HelpRequest(request_id=f"r-{i}", requester_id="x/y")))
+    reported("forklift_1", "decision", lambda i: conf_pub.publish(HelpConfirmation(
+        request_id="r-1", requester_id=REQUESTER, helper_id=f"probe_{i}")))
     for i in range(60):
         req_pub.publish(HelpRequest(request_id=f"flood-{i}", requester_id="mobile_9",
                                     conflict_cell=GridCell(x=10**6, y=-5)))
@@ -424,15 +441,11 @@ def test_malformed_flood_kills_no_robot(fleet, expected):
     obs.wait_for(lambda: all(obs.robot_events(r, "dropped") for r in ROBOTS), 30,
                  "every robot to report dropped messages")
     assert fleet.alive() == list(ROBOTS)
-    first = obs.robot_events("forklift_1", "dropped")
-    assert any("not a valid id" in e["reason"] for e in first)
-    assert any("decision" in e["reason"] for e in first)
     # and the fleet still works
     request, ack, answers, arrival = _round(fleet, "optimal", "c-after-flood")
     assert ack.helper_id == "forklift_1"
     assert fleet.alive() == list(ROBOTS) and fleet.callback_errors() == []
-    for pub in [*pubs, world_pub]:
-        node.destroy_publisher(pub)
+    # (the publishers stay: destroying them while the client's executor spins races in rclpy)
 
 
 def test_helper_killed_after_offering_goes_to_the_next_best(fleet, expected):
