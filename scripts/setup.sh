@@ -121,7 +121,7 @@ fi
 
 # --- 2. virtual environment -------------------------------------------------------------------
 if [ ! -x "$VENV/bin/python" ]; then
-  command -v "$PYTHON" >/dev/null 2>&1 || die "$PYTHON not found"
+  "$PYTHON" -c 'import sys' >/dev/null 2>&1 || die "$PYTHON not found or does not run"
   log "creating $VENV with $PYTHON"
   if [ "$system_ros" = 1 ]; then
     "$PYTHON" -m venv --system-site-packages "$VENV"
@@ -140,7 +140,8 @@ if [ "$venv_sys" != "$system_ros" ]; then
   die ".venv was made for the other ROS mode, this run wants $want: $renew"
 fi
 if command -v "$PYTHON" >/dev/null 2>&1; then
-  want_ver=$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+  want_ver=$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])') \
+    || die "PYTHON=$PYTHON does not run"
   [ "$venv_ver" = "$want_ver" ] || die ".venv has Python $venv_ver, PYTHON=$PYTHON is $want_ver: $renew"
 fi
 if [ "$system_ros" = 0 ] && [ "$venv_ver" != 3.11 ]; then
