@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 import re
 import shlex
+import shutil
 import signal
 import subprocess
 import time
@@ -394,7 +395,19 @@ def test_node_scripts_start_outside_the_venv(env: dict[str, str]) -> None:
     assert any(c.words[0].startswith("ros2_ws/install/") for c in SMOKE)
 
 
-# --- Docker files (static: no Docker engine here) ---------------------------------------------
+# --- Docker files and shell scripts (static: no Docker engine here) ----------------------------
+
+SHELL_FILES = [*(f"scripts/{name}" for name in MY_SCRIPTS), "scripts/env.sh",
+               "docker/entrypoint.sh"]
+
+
+@pytest.mark.skipif(shutil.which("shellcheck") is None, reason="shellcheck not installed")
+def test_shell_files_are_shellcheck_clean() -> None:
+    proc = subprocess.run(["shellcheck", *SHELL_FILES], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stdout[-4000:]
+
+
 
 def test_docker_compose_services() -> None:
     """Every service builds the local image (never pulls); every node service stops cleanly."""
