@@ -39,7 +39,6 @@ treat that event as a bug).
 
 from __future__ import annotations
 
-import array
 import json
 import math
 import os
@@ -65,7 +64,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from help_agent import planning
+from help_agent import robot_config
 from help_agent.parameters import (
     PARAMETERS,
     READ_ONLY_PARAMS,
@@ -74,8 +73,7 @@ from help_agent.parameters import (
     TEST_FAULTS_ARG,
     TEST_FAULTS_ENV,
 )
-from help_agent.protocol import STRATEGIES, SessionConfig
-from help_agent.reasoning import BACKENDS, make_reasoner
+from help_agent.reasoning import make_reasoner
 from help_agent.robot_agent import (
     AckIn,
     AgentConfig,
@@ -181,15 +179,15 @@ class RobotNode(Node):
                 f"robot_id {robot_id!r} and namespace {self.get_namespace()!r} disagree: start "
                 "the node in namespace /<robot_id> (--ros-args -r __ns:=/forklift_1)")
         self.robot_id = robot_id
-        problem = self._check_values(self.values)
+        problem = robot_config.check_values(self.values)
         if problem:
             raise SystemExit(f"{robot_id}: bad parameters: {problem}")
         self.test_faults = test_faults
-        faults = self._faults_from(self.values)
+        faults = robot_config.faults_from(self.values)
         if faults != Faults() and not test_faults:
             raise SystemExit(f"{robot_id}: test fault parameters need {TEST_FAULTS_ENV}=1 or "
                              f"{TEST_FAULTS_ARG}; refusing to start")
-        self.grid = self._load_grid(self.values["map_file"])
+        self.grid = robot_config.load_grid(self.values["map_file"])
         self.bounds = validation.Bounds(self.grid.width, self.grid.height,
                                         max(int(self.values["horizon"]) * 4, 1))
         self.drops = validation.DropLog()
@@ -274,54 +272,6 @@ class RobotNode(Node):
         values["start_cell"] = list(values["start_cell"])
         return values
 
-    @staticmethod
-    def _faults_from(values: dict[str, Any]) -> Faults:
-        return Faults(drop_confirmations=int(values["test_drop_confirmations"]),
-                      offer_delay=float(values["test_offer_delay"]),
-                      crash_after_offer=bool(values["test_crash_after_offer"]))
-
-    @staticmethod
-    def _load_grid(map_file: str):
-        from stl_planner.gridmap import GridMap, default_map_path
-
-        return GridMap.load(map_file or default_map_path())
-
-    def _check_values(self, values: dict[str, Any]) -> str:
-        """'' when the parameter values are usable, else a readable reason."""
-        from stl_planner.gridmap import MapError
-
-        if values.get("strategy") not in STRATEGIES:
-            return f"strategy {values.get('strategy')!r} is not one of {', '.join(STRATEGIES)}"
-        if values.get("llm_backend") not in BACKENDS:
-            return f"llm_backend {values.get('llm_backend')!r} is not one of {', '.join(BACKENDS)}"
-        try:
-            grid = self._load_grid(values.get("map_file", ""))
-        except MapError as exc:
-            return str(exc)
-        cell = values.get("start_cell")
-        if isinstance(cell, (list, tuple, array.array)):
-            cell = list(cell)
-        if not isinstance(cell, list) or len(cell) != 2 or not all(
-                isinstance(v, int) for v in cell):
-            return f"start_cell must be [x, y], got {cell!r}"
-        if not grid.is_free((int(cell[0]), int(cell[1]))):
-            return f"start_cell {list(cell)} is not a free cell of map {grid.name!r}"
-        problem = planning.check_tasks(values.get("tasks") or [], grid.regions)
-        if problem:
-            return problem
-        for name in ("bidding_window", "ack_timeout", "max_ack_wait", "retry_delay",
-                     "planner_timeout", "state_period", "step_period", "commit_margin"):
-            if not float(values.get(name, 1.0)) > 0:
-                return f"{name} must be > 0"
-        if float(values.get("ack_backoff", 1.0)) < 1.0:
-            return "ack_backoff must be >= 1"
-        if int(values.get("max_resends", 0)) < 0 or int(values.get("max_attempts", 1)) < 1 \
-                or int(values.get("max_reauctions", 0)) < 0:
-            return "max_resends, max_reauctions must be >= 0 and max_attempts >= 1"
-        if int(values.get("horizon", 1)) < 1:
-            return "horizon must be >= 1"
-        return ""
-
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
         try:
             values = dict(self.values)
@@ -332,7 +282,7 @@ class RobotNode(Node):
                 values[p.name] = p.value
             if values.get("tasks") is None:
                 values["tasks"] = []
-            problem = self._check_values(values)
+            problem = robot_config.check_values(values)
         except Exception as exc:  # noqa: BLE001 - a malformed value is refused, not fatal
             problem = f"cannot apply parameters: {exc}"
         return SetParametersResult(successful=not problem, reason=problem)
@@ -344,7 +294,7 @@ class RobotNode(Node):
         if changed & REASONER_PARAMS:
             self.agent.reasoner = self._make_reasoner()
         if "map_file" in changed:
-            self.grid = self._load_grid(self.values["map_file"])
+            self.grid = robot_config.load_grid(self.values["map_file"])
         self.bounds = validation.Bounds(self.grid.width, self.grid.height,
                                         max(int(self.values["horizon"]) * 4, 1))
         reset = bool(changed & RESET_PARAMS)
@@ -353,19 +303,9 @@ class RobotNode(Node):
                                          now=_mono(), nonce=self._nonce()))
 
     def _agent_config(self) -> AgentConfig:
-        v = self.values
-        session = SessionConfig(
-            strategy=v["strategy"], bidding_window=float(v["bidding_window"]),
-            ack_timeout=float(v["ack_timeout"]), backoff=float(v["ack_backoff"]),
-            max_ack_wait=float(v["max_ack_wait"]), max_resends=int(v["max_resends"]),
-            max_attempts=int(v["max_attempts"]), retry_delay=float(v["retry_delay"]),
-            step_period=float(v["step_period"]), commit_margin=float(v["commit_margin"]),
-            max_reauctions=int(v["max_reauctions"]))
-        return AgentConfig(robot_id=self.robot_id, robot_type=str(v["robot_type"]),
-                           capabilities=str(v["capabilities"]),
-                           start_cell=(int(v["start_cell"][0]), int(v["start_cell"][1])),
-                           tasks=tuple(v["tasks"]), session=session,
-                           planner_wait=min(PLANNER_WAIT, float(v["planner_timeout"])))
+        return robot_config.agent_config(self.robot_id, self.values,
+                                         planner_wait=min(PLANNER_WAIT,
+                                                          float(self.values["planner_timeout"])))
 
     def _make_reasoner(self):
         backend = str(self.values["llm_backend"])

@@ -395,3 +395,23 @@ def test_malformed_test_faults_are_ignored():
                                            nonsense=3, offer_delay=1))
     assert agent.faults == Faults(offer_delay=1.0)
     assert len(bus.of("ignored", "forklift_1", what="test fault")) == 3
+
+
+def test_parameter_checks_without_dds():
+    from help_agent import robot_config
+    from help_agent.parameters import PARAMETERS
+
+    values = {name: default for name, (default, _) in PARAMETERS.items()}
+    values.update(tasks=["F(dock_west)"], start_cell=[0, 9])
+    assert robot_config.check_values(values) == ""
+    for change, words in (({"start_cell": [2, 2]}, "not a free cell"),
+                          ({"start_cell": [1, 2, 3]}, "start_cell must be"),
+                          ({"tasks": ["F(nowhere)"]}, "unknown region"),
+                          ({"strategy": "cheapest"}, "strategy"),
+                          ({"commit_margin": 0.0}, "commit_margin must be > 0"),
+                          ({"max_reauctions": -1}, "max_reauctions")):
+        assert words in robot_config.check_values({**values, **change}), change
+    assert robot_config.faults_from(values) == Faults()
+    config = robot_config.agent_config("forklift_1", values, planner_wait=5.0)
+    assert config.session.commit_margin == values["commit_margin"]
+    assert config.start_cell == (0, 9) and config.tasks == ("F(dock_west)",)
