@@ -53,7 +53,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 #: Changing one of these at run time resets the robot.
 RESET_PARAMS = frozenset({"start_cell", "tasks", "capabilities", "robot_type", "map_file"})
 #: Changing one of these rebuilds the reasoning backend.
-REASONER_PARAMS = frozenset({"llm_backend", "model_path", "llm_n_ctx", "llm_threads"})
+REASONER_PARAMS = frozenset({"llm_backend", "llm_service", "model_path", "llm_n_ctx",
+                             "llm_threads"})
 #: Test-only fault injection: allowed only under the test flag, never changed after start.
 TEST_FAULT_PARAMS = frozenset({"test_drop_confirmations", "test_offer_delay",
                                "test_crash_after_offer"})

@@ -312,7 +312,9 @@ class RobotNode(Node):
         try:
             return make_reasoner(backend, model_path=str(self.values["model_path"]),
                                  log=self._llm_log, n_ctx=int(self.values["llm_n_ctx"]),
-                                 n_threads=int(self.values["llm_threads"]) or None)
+                                 n_threads=int(self.values["llm_threads"]) or None,
+                                 client_id=self.robot_id,
+                                 service=str(self.values["llm_service"]))
         except Exception as exc:  # noqa: BLE001 - a missing model must not kill the robot
             self.get_logger().error(
                 f"llm backend unavailable ({exc}); falling back to the template backend")
