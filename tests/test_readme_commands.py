@@ -126,9 +126,11 @@ COMMANDS = readme_commands(README.read_text(encoding="utf-8"))
 def _shell(words: list[str] | tuple[str, ...], env: dict[str, str],
            deactivate: bool = False) -> list[str]:
     """``words`` run by bash after ``source scripts/env.sh`` (and ``deactivate``)."""
-    prologue = "set +u; source scripts/env.sh >/dev/null 2>&1;"
-    if deactivate:
-        prologue += " deactivate;"
+    prologue = f"set +u; source {shlex.quote(str(SCRIPTS / 'env.sh'))} >/dev/null 2>&1 || exit 90;"
+    if deactivate:  # what a shell with only ROS and the workspace sourced looks like
+        venv_bin = shlex.quote(str(VENV_PYTHON.parent))
+        prologue += (" deactivate || exit 91; PATH=$(printf %s \"$PATH\" | tr : '\\n' | "
+                     f"grep -vxF {venv_bin} | paste -sd: -); export PATH;")
     return ["bash", "-c", prologue + ' exec "$@"', "bash", *words]
 
 
@@ -159,7 +161,7 @@ SKIPPED_SCRIPTS = [c for c in COMMANDS if (r := rule_for(c)) is not None and r.k
 
 @pytest.mark.parametrize("command", RUN, ids=lambda c: c.text[:60])
 def test_run_readme_command(command: Command, env: dict[str, str]) -> None:
-    run_env = dict(env, **dict(command.env))
+    run_env = dict(env, **{k: v for k, v in command.env if k != "ROS_DOMAIN_ID"})
     proc = subprocess.run(_shell(command.words, run_env), cwd=ROOT, env=run_env,
                           capture_output=True, text=True, timeout=90)
     assert proc.returncode == 0, f"{command.text}\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
@@ -189,7 +191,7 @@ def _smoke(words: list[str] | tuple[str, ...], env: dict[str, str], deactivate: 
 @pytest.mark.parametrize("command", SMOKE, ids=lambda c: c.text[:60])
 def test_smoke_readme_node_command(command: Command, env: dict[str, str]) -> None:
     # An installed node script runs as `ros2 run` starts it: venv not activated.
-    _smoke(command.words, dict(env, **dict(command.env)),
+    _smoke(command.words, dict(env, **{k: v for k, v in command.env if k != "ROS_DOMAIN_ID"}),
            deactivate=command.words[0].startswith("ros2_ws/install/"))
 
 
