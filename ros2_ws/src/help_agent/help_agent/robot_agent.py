@@ -62,8 +62,14 @@ ANSWER_MEMORY = 512
 #: Scheduled actions at most (test offer delays, retries of own planning).
 MAX_SCHEDULED = 256
 
-PLAN_STATUS = {"optimal": PlanStatus.OPTIMAL, "infeasible": PlanStatus.INFEASIBLE,
-               "timeout": PlanStatus.TIMEOUT, "error": PlanStatus.ERROR}
+
+
+def plan_status(status: str) -> PlanStatus:
+    """The wire constant of a planner status ('optimal' -> PlanStatus.OPTIMAL, else ERROR)."""
+    try:
+        return PlanStatus[str(status).upper()]
+    except KeyError:
+        return PlanStatus.ERROR
 
 
 # --------------------------------------------------------------------------- plain messages
@@ -279,6 +285,7 @@ class RobotAgent:
         self._now = now
         self._log("started", robot_type=self.cfg.robot_type, cell=list(self.cell),
                   capabilities=self.cfg.capabilities, tasks=list(self.cfg.tasks),
+                  backend=getattr(self.reasoner, "backend", ""),
                   strategy=self.cfg.session.strategy.value)
         self._state()
         self._plan_own("start")
@@ -658,7 +665,7 @@ class RobotAgent:
                 status = outcome.status if outcome else "timeout"
                 why = error or f"plan {status}: {outcome.message}"
                 self._decline(msg, why, distance=distance,
-                              plan_status=PLAN_STATUS.get(status, PlanStatus.ERROR),
+                              plan_status=plan_status(status),
                               help_stl=help_stl, stl_source=source)
                 return
             if source == "llm":
