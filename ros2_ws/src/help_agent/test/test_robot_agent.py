@@ -415,3 +415,22 @@ def test_parameter_checks_without_dds():
     config = robot_config.agent_config("forklift_1", values, planner_wait=5.0)
     assert config.session.commit_margin == values["commit_margin"]
     assert config.start_cell == (0, 9) and config.tasks == ("F(dock_west)",)
+
+
+def test_planner_failure_is_a_decline_with_the_plan_status():
+    from help_common.constants import PlanStatus
+
+    bus = Bus()
+    original = bus.plan
+
+    def plan(rid, call):
+        if call.help_spec and rid == "forklift_2":
+            return PlanOutcome("infeasible", "no path in time", [])
+        return original(rid, call)
+
+    bus.plan = plan
+    rid = bus.conflict()
+    declines = [p.fields for s, p in bus.published if p.kind == "offer" and s == "forklift_2"]
+    assert declines and not declines[0]["can_help"] and declines[0]["request_id"] == rid
+    assert declines[0]["plan_status"] == int(PlanStatus.INFEASIBLE)
+    assert "no path in time" in declines[0]["decline_reason"]
