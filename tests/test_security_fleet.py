@@ -7,9 +7,10 @@ in enforce mode. The test node plays the genuine robot (it holds mobile_1's key 
 fleet keystore), the operator (the operator key drives the simulator through the signed
 ~/control service) and the outsider (no key, another robot's key, a key of its own).
 
-Part 2 (``test_fleet_resolves_conflict_and_ignores_outsiders``) needs help_agent.robot_node to
-create its publishers and subscriptions through help_common.secure_io (see the README's
-Security section, "Wiring a node"); it is skipped until robot_node does.
+Part 2 (``test_fleet_resolves_conflict_and_ignores_outsiders``): the issue's "done when" with a
+planner, the simulator, a detector and two robots. Until help_agent.robot_node signs by itself,
+the robots run as ``tests/signed_robot_node.py`` (robot_node with its two I/O hooks wired to
+help_common.secure_io, the wiring the README's Security section describes).
 """
 
 from __future__ import annotations
@@ -322,17 +323,43 @@ def test_replayed_bag_leaves_the_live_simulator_alone(secure_sim, ros_domain, tm
 
 
 # ---------------------------------------------------------------------- part 2: the fleet
-def _robot_node_signs() -> bool:
-    import importlib.util
-
-    spec = importlib.util.find_spec("help_agent.robot_node")
-    return bool(spec and spec.origin
-                and "secure_io" in Path(spec.origin).read_text(encoding="utf-8"))
+SIGNED_ROBOT = Path(__file__).with_name("signed_robot_node.py")
 
 
-@pytest.mark.skipif(not _robot_node_signs(),
-                    reason="needs help_agent.robot_node wired to help_common.secure_io")
-def test_fleet_resolves_conflict_and_ignores_outsiders(ros_env, ros_domain, tmp_path):
+@pytest.fixture
+def quiet_domain(ros_domain):
+    """A leased domain on which no other process runs nodes.
+
+    Why: processes that do not lease their domain (a trial run started by hand with its own
+    ROS_DOMAIN_ID, older tests that derive it from the pid) can share the leased one; a
+    foreign planner or robot would then take part in this fleet's bidding. Checks the graph for
+    foreign nodes for 3 s per candidate (discovery on localhost takes well under that).
+    """
+    from warehouse_testing import allocate, assert_never
+
+    leases = []
+    try:
+        for candidate in [ros_domain] + [None] * 6:
+            if candidate is None:
+                leases.append(allocate())
+                candidate = leases[-1].domain_id
+            probe = TestNode(candidate, "domain_probe")
+            try:
+                assert_never(probe, predicate("a foreign node", lambda p=probe: [
+                    n for n in p.node.get_node_names() if n != "domain_probe"]), duration=3.0)
+            except AssertionError:
+                continue
+            finally:
+                probe.close()
+            yield candidate
+            return
+        pytest.fail("every leased domain had foreign nodes on it")
+    finally:
+        for lease in leases:
+            lease.release()
+
+
+def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
     """The issue's "done when": planner, simulator, detector, a picker and a forklift in
     enforce mode. An outsider's unsigned or wrongly signed HelpRequest + ACCEPT, COMPLETED,
     world state and robot state change nothing (the forklift does not commit or move, the
@@ -361,13 +388,19 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(ros_env, ros_domain, tmp_
              "tasks": ["F(staging_west)"]},
         ],
     }
+    from warehouse_testing import ros_env
+
     fleet = fleet_launch.fleet_from_dict(fleet_yaml, "security-test")
     keys = tmp_path / "keys"
-    env = dict(ros_env, **fleet_launch.security_env(fleet, keystore_dir=keys))
+    env = dict(ros_env(quiet_domain), **fleet_launch.security_env(fleet, keystore_dir=keys))
     group = ProcessGroup(tmp_path / "logs", env)
+    robot_signs = fleet_launch.default_auth_mode() == "enforce"   # robot_node wired itself
     for spec in fleet_launch.processes(fleet, scenario_dir=str(tmp_path)):
-        group.start(spec.name, spec.argv)
-    tn = TestNode(ros_domain, "security_fleet_test")
+        argv = list(spec.argv)
+        if spec.role == "robot" and not robot_signs:
+            argv[1:3] = [str(SIGNED_ROBOT)]          # python -m help_agent.robot_node -> wrapper
+        group.start(spec.name, argv)
+    tn = TestNode(quiet_domain, "security_fleet_test")
     try:
         node = tn.node
         procs = list(group)
@@ -421,11 +454,16 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(ros_env, ros_domain, tmp_
         took = wait_for(tn, events.has("mobile_1", "committed", helper_id="forklift_1"),
                         timeout=180, processes=procs)
         wait_for(tn, events.has("mobile_1", "completed"), timeout=240, processes=procs)
+        genuine_ids = {r.request_id for r in requests if r.auth.signer_id == "mobile_1"}
         committed = [a for a in acks if a.result == HelpAck.COMMITTED]
-        assert committed and {a.request_id for a in committed} <= {
-            r.request_id for r in requests if r.auth.signer_id == "mobile_1"}
-        forged = [m for m in [*acks, *offers] if m.request_id == "mobile_1-forged"]
-        assert not forged, forged
+        assert committed and {a.request_id for a in committed} <= genuine_ids
+        assert {e["request_id"] for e in events.find("mobile_1", "completed")} <= genuine_ids
+        # no robot answered, committed to or completed the outsider's request: the only
+        # messages about it on the wire are the outsider's own (unsigned or wrongly signed)
+        answered = [m for m in [*acks, *offers] if m.request_id == "mobile_1-forged"
+                    and m.auth.signer_id in ROBOTS]
+        assert not answered, answered
+        assert not events.find(request_id="mobile_1-forged")
         assert all(r.plan_revision != 2**32 - 1 for w in worlds[-1:] for r in w.robots)
         # the forklift counted the outsider's messages ...
         wait_for(tn, predicate("forklift_1 dropped the unsigned and wrongly signed ones",
@@ -441,8 +479,9 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(ros_env, ros_domain, tmp_
         wait_for(tn, predicate("forklift_1 dropped the replay", lambda: drops.get(
             "forklift_1", {}).get("by_reason", {}).get("replay", 0) >= 1),
                  timeout=30, processes=procs)
-        assert_never(tn, predicate("an answer to a forged request", lambda: any(
-            m.request_id == "mobile_1-forged" for m in [*acks, *offers])),
+        assert_never(tn, predicate("a robot acting on the forged request", lambda: any(
+            m.request_id == "mobile_1-forged" and m.auth.signer_id in ROBOTS
+            for m in [*acks, *offers]) or events.find(request_id="mobile_1-forged")),
                      duration=max(took, 5.0))
     finally:
         tn.close()

@@ -179,7 +179,7 @@ def default_auth_mode() -> str:
     robots do not sign would drop the robots' own messages in enforce mode)."""
     spec = importlib.util.find_spec(ROBOT_MODULE)
     try:
-        signs = spec is not None and spec.origin is not None and "secure_io" in Path(
+        signs = spec is not None and spec.origin is not None and "make_signed_publisher(" in Path(
             spec.origin).read_text(encoding="utf-8")
     except OSError:
         signs = False
