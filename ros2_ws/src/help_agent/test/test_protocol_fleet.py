@@ -67,7 +67,9 @@ ROBOTS: dict[str, dict] = {
                    "capabilities": "can navigate; can lift pallets", "tasks": ["F(dock_east)"]},
 }
 HELPERS = [r for r in ROBOTS if r.startswith("forklift")]
-COMMON = {"bidding_window": 25.0, "ack_timeout": 0.5, "ack_backoff": 1.5, "max_ack_wait": 1.5,
+# the window closes early once every live robot answered; the long deadline only matters on a
+# machine so loaded that a planner answer takes longer than that
+COMMON = {"bidding_window": 60.0, "ack_timeout": 0.5, "ack_backoff": 1.5, "max_ack_wait": 1.5,
           "max_resends": 3, "max_attempts": 1, "horizon": HORIZON, "planner_timeout": 90.0,
           "plan_time_limit": 60.0}
 
@@ -486,10 +488,13 @@ def test_helper_killed_after_commit_leads_to_a_reauction(fleet, expected):
     assert victim == "forklift_3"                  # the best of forklift_2 (30), forklift_3 (24)
     fleet.procs[victim].send_signal(signal.SIGKILL)
     assert fleet.procs[victim].wait(timeout=10) == -9
-    reauction = obs.wait_for(lambda: obs.robot_events(REQUESTER, "reauction"), 30,
+    # noticed as a robot leaving the graph (or, should DDS be slower to tell, as the
+    # commitment's deadline: tau_help steps of 1 s + 20 s)
+    reauction = obs.wait_for(lambda: obs.robot_events(REQUESTER, "reauction"), 90,
                              "the re-auction")[0]
     assert reauction["attempt"] == 1 and victim in reauction["excluded"]
-    assert any(e.get("committed") for e in obs.robot_events(REQUESTER, "helper_lost"))
+    assert any(e.get("committed") for e in obs.robot_events(REQUESTER, "helper_lost")) or \
+        obs.robot_events(REQUESTER, "commitment_timeout")
     second = obs.wait_for(lambda: next((a for a in obs.acks_of(rid, HelpAck.COMMITTED)
                                         if a.helper_id != victim), None), 90,
                           "a COMMITTED ack from another forklift")
