@@ -12,6 +12,8 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from rcl_interfaces.msg import SetParametersResult
+
 from help_agent import robot_node
 from help_common import auth
 from help_common.secure_io import (
@@ -22,9 +24,15 @@ from help_common.secure_io import (
 )
 from help_msgs.msg import Conflict
 
+#: Paths a caller could point the robot elsewhere with, read-only in auth mode enforce (robot_id,
+#: planner_service, event_log and the test_* parameters are read-only in every mode already;
+#: map_file stays settable because the Experiment-2 runner sets it per trial).
+ENFORCE_READ_ONLY = frozenset({"model_path", "llm_service"})
+
 
 class SignedRobotNode(robot_node.RobotNode):
-    """RobotNode whose ``_make_publisher`` / ``_make_subscription`` sign and verify."""
+    """RobotNode whose ``_make_publisher`` / ``_make_subscription`` sign and verify, whose
+    ``~/reset`` is off and whose path parameters are read-only in auth mode enforce."""
 
     def _auth_context(self) -> AuthContext:
         # the hooks run inside RobotNode.__init__, after robot_id is known
@@ -45,6 +53,21 @@ class SignedRobotNode(robot_node.RobotNode):
         return make_verified_subscription(self, msg_type, topic, self._guarded(topic, callback),
                                           qos, ctx.verifier, claimed_id=claim, mode=ctx.mode,
                                           stats=ctx.stats)
+
+    def _validate_parameters(self, params: list) -> SetParametersResult:
+        if self._auth_context().enforcing:
+            for p in params:
+                if p.name in ENFORCE_READ_ONLY and p.value != self.values.get(p.name):
+                    return SetParametersResult(
+                        successful=False, reason=f"{p.name} is read-only in auth mode enforce")
+        return super()._validate_parameters(params)
+
+    def _on_reset_service(self, request, response):
+        if self._auth_context().enforcing:
+            response.success = False
+            response.message = "~/reset is disabled in auth mode enforce (restart the robot)"
+            return response
+        return super()._on_reset_service(request, response)
 
 
 if __name__ == "__main__":

@@ -479,6 +479,14 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
         wait_for(tn, predicate("forklift_1 dropped the replay", lambda: drops.get(
             "forklift_1", {}).get("by_reason", {}).get("replay", 0) >= 1),
                  timeout=30, processes=procs)
+        # the robot's unsigned reset service is off in enforce mode
+        from std_srvs.srv import Trigger
+
+        reset = node.create_client(Trigger, f"/forklift_1/{names.ROBOT_NODE_NAME}/reset")
+        wait_for(tn, services(reset.srv_name), timeout=30, processes=procs)
+        future = reset.call_async(Trigger.Request())
+        wait_for(tn, predicate("the reset's answer", future.done), timeout=30, processes=procs)
+        assert not future.result().success and "enforce" in future.result().message
         assert_never(tn, predicate("a robot acting on the forged request", lambda: any(
             m.request_id == "mobile_1-forged" and m.auth.signer_id in ROBOTS
             for m in [*acks, *offers]) or events.find(request_id="mobile_1-forged")),
