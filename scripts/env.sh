@@ -23,7 +23,8 @@ if [ -f "$_wh_root/.venv/bin/activate" ]; then
     *) export CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}" ;;
   esac
 fi
-if [ ! -f "$_wh_root/.venv/bin/activate" ] || [ ! -f "$_wh_root/ros2_ws/install/local_setup.bash" ]; then
+if [ -z "${_WH_IN_SETUP:-}" ] && { [ ! -f "$_wh_root/.venv/bin/activate" ] \
+    || [ ! -f "$_wh_root/ros2_ws/install/local_setup.bash" ]; }; then
   echo "env.sh: run scripts/setup.sh first (no .venv or no ros2_ws/install)" >&2
 fi
 if [ -f "$_wh_root/ros2_ws/install/local_setup.bash" ]; then

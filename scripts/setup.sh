@@ -253,7 +253,7 @@ if ! stamp_ok colcon "" "${build_inputs[@]}" "$list_file" || ! shebang_ok; then
   (
     set +u
     # shellcheck disable=SC1091
-    source "$ROOT/scripts/env.sh"
+    _WH_IN_SETUP=1 source "$ROOT/scripts/env.sh"    # (no "run setup.sh first" note here)
     cd "$ROOT/ros2_ws"
     "${COLCON[@]}" build --symlink-install --event-handlers console_cohesion- summary+ \
       --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$VENV/bin/python" \
