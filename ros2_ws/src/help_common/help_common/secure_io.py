@@ -35,6 +35,8 @@ from help_common.keystore import Keystore, KeystoreError
 ENV_MODE = "HELP_AUTH_MODE"
 ENV_KEYSTORE = "HELP_KEYSTORE"
 LOG_EVERY_S = 60.0
+MAX_SENDERS = 256            # distinct senders counted by name; the rest count as "<other>"
+MAX_SENDER_CHARS = 80
 #: Node-private topic with the node's drop counters (std_msgs/String, JSON), when auth is on.
 DROPS_TOPIC = "~/auth_drops"
 
@@ -83,15 +85,17 @@ class DropStats:
 
     def count(self, verdict: auth.Verdict, clock: Callable[[], float] = time.monotonic) -> bool:
         """Count a failed verdict; True when this sender's log line is due."""
-        sender = verdict.signer or "<unsigned>"
+        sender = (verdict.signer or "<unsigned>")[:MAX_SENDER_CHARS]
         with self._lock:
             self.by_reason[verdict.reason] = self.by_reason.get(verdict.reason, 0) + 1
+            if sender not in self.by_signer and len(self.by_signer) >= MAX_SENDERS:
+                sender = "<other>"          # forged signer ids must not grow the counters
             self.by_signer[sender] = self.by_signer.get(sender, 0) + 1
             now = clock()
             last = self._last_log.get(sender)
             if last is not None and now - last < LOG_EVERY_S:
                 return False
-            if len(self._last_log) > 4096:        # forged signer ids must not grow it forever
+            if len(self._last_log) > MAX_SENDERS:   # forged signer ids must not grow it
                 self._last_log.clear()
             self._last_log[sender] = now
             return True
@@ -231,7 +235,7 @@ def make_verified_subscription(node, msg_type: type, topic: str, callback: Calla
             action = "dropped" if mode == "enforce" else "accepted (auth warn)"
             node.get_logger().warning(
                 f"{action} {msg_type.__name__} on {resolved} from "
-                f"{verdict.signer or 'an unsigned sender'}: {verdict.reason}"
+                f"{verdict.signer[:MAX_SENDER_CHARS] or 'an unsigned sender'}: {verdict.reason}"
                 f"{' (' + verdict.detail + ')' if verdict.detail else ''}; further ones from "
                 f"this sender are counted, logged again in {LOG_EVERY_S:.0f} s")
         if mode == "warn":

@@ -273,3 +273,21 @@ def test_canonical_bytes_survive_serialisation_and_repeat():
     assert auth.canonical_bytes(copy, TOPIC) == first
     copy.plan[1].y = 3
     assert auth.canonical_bytes(copy, TOPIC) != first
+
+
+def test_drop_stats_rate_limit_and_bounded_senders():
+    from help_common.secure_io import MAX_SENDERS, DropStats
+
+    now = [0.0]
+    stats = DropStats()
+    verdict = auth.Verdict(False, "unsigned", "")
+    assert stats.count(verdict, clock=lambda: now[0])          # first one from a sender: log
+    assert not stats.count(verdict, clock=lambda: now[0])      # then counted only ...
+    now[0] += 61.0
+    assert stats.count(verdict, clock=lambda: now[0])          # ... until a minute has passed
+    for i in range(3 * MAX_SENDERS):                           # forged signer ids
+        stats.count(auth.Verdict(False, "unknown_signer", f"x{i}" * 50), clock=lambda: now[0])
+    snap = stats.snapshot()
+    assert len(snap["by_signer"]) <= MAX_SENDERS + 1 and "<other>" in snap["by_signer"]
+    assert snap["dropped"] == 3 + 3 * MAX_SENDERS
+    assert all(len(s) <= 80 for s in snap["by_signer"])

@@ -230,7 +230,7 @@ class SimNode(Node):
             if not verdict.ok:
                 if self.auth.stats.count(verdict):
                     self.get_logger().warning(
-                        f"control request from {verdict.signer or 'an unsigned caller'} "
+                        f"control request from {verdict.signer[:80] or 'an unsigned caller'} "
                         f"{'refused' if self.auth.enforcing else 'accepted (auth warn)'}: "
                         f"{verdict.reason} {verdict.detail}".rstrip())
                 if self.auth.enforcing:
