@@ -25,6 +25,7 @@
     step_period: 1.0              # s per plan step: a commitment's deadline is tau_help steps
     commit_margin: 20.0           #   + this margin (s), pushed on while the helper progresses
     max_reauctions: 3             # re-auctions after a lost/failed commitment, then give up
+    helper_silence: 8.0           # s without a state from the committed helper: it is gone
     horizon: 40                   # planning horizon H in steps
     encoding: auto                # auto | general | compact
     plan_time_limit: 20.0         # solver limit per call (s)

@@ -38,6 +38,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "step_period": (1.0, "seconds per plan step, for the deadline of a helper's commitment"),
     "commit_margin": (20.0, "seconds a commitment may overrun tau_help steps before re-auction"),
     "max_reauctions": (3, "re-auctions after lost or failed commitments before giving up"),
+    "helper_silence": (8.0, "seconds without a RobotState from a committed helper: it is gone"),
     "horizon": (40, "planning horizon H (steps)"),
     "encoding": ("auto", "MILP encoding: auto | general | compact"),
     "plan_time_limit": (20.0, "solver time limit per planner call (s)"),

@@ -33,6 +33,7 @@ from help_agent.protocol import (
     FinalConfig,
     HelperReply,
     HelperState,
+    Phase,
     Rebroadcast,
     Reply,
     RequesterSession,
@@ -201,7 +202,15 @@ class Crash:
     delay: float
 
 
-Effect = Publish | CallPlanner | Think | PublishState | Log | ForgetCalls | Crash
+@dataclass(frozen=True)
+class Watch:
+    """Subscribe to exactly these robots' RobotState (the committed helpers): their state,
+    re-published every state period, is the heartbeat and the progress report."""
+
+    robots: frozenset[str]
+
+
+Effect = Publish | CallPlanner | Think | PublishState | Log | ForgetCalls | Crash | Watch
 
 
 @dataclass
@@ -225,6 +234,7 @@ class AgentConfig:
     tasks: tuple[str, ...] = ()
     session: SessionConfig = field(default_factory=SessionConfig)
     planner_wait: float = 5.0     # how long an offer waits for an undiscovered planner (s)
+    helper_silence: float = 8.0   # s without a state from a committed helper: it is gone
 
 
 @dataclass
@@ -271,6 +281,8 @@ class RobotAgent:
         self._live: set[str] = set()
         self._world: dict[str, PeerState] = {}
         self._progress: dict[str, tuple[int, int]] = {}
+        self._heard: dict[str, float] = {}        # committed helper -> last state seen
+        self._watched: frozenset[str] = frozenset()
         self._pallets: list[Cell] = []
         self._help_done: tuple[str, int] | None = None
         self._plan_token = 0
@@ -316,6 +328,7 @@ class RobotAgent:
         self._held_offers.clear()
         self.requests.clear()
         self._conflicts_seen.clear()
+        self._heard.clear()
         self.helper.release_all()
         if failed.kind is Reply.ACK:
             self.helper.keep_final(failed, now)
@@ -372,6 +385,7 @@ class RobotAgent:
         for req in list(self.requests.values()):
             if req.session.active:
                 self._apply(req, req.session.tick(now))
+        self._check_heartbeats(now)
         resend, given_up = self.helper.tick(now)
         for reply in resend:
             self._send_ack(reply, resent=True)
@@ -412,6 +426,45 @@ class RobotAgent:
     def live(self) -> set[str]:
         return set(self._live)
 
+    def on_peer_state(self, robot_id: str, plan_revision: int, plan_step: int,
+                      now: float) -> list[Effect]:
+        """A watched helper's own RobotState: it is alive, and maybe it progressed."""
+        self._now = now
+        if robot_id in self._watched:
+            self._heard[robot_id] = now
+            self._note_progress(robot_id, (int(plan_revision), int(plan_step)), now)
+        return self._drain()
+
+    def _note_progress(self, robot_id: str, mark: tuple[int, int], now: float) -> None:
+        if self._progress.get(robot_id) not in (None, mark):
+            for req in self.requests.values():
+                self._apply(req, req.session.on_progress(robot_id, now))
+        self._progress[robot_id] = mark
+
+    def _committed_helpers(self) -> frozenset[str]:
+        return frozenset(r.session.winner for r in self.requests.values()
+                         if r.session.phase is Phase.COMMITTED and r.session.winner)
+
+    def _check_heartbeats(self, now: float) -> None:
+        """Committed helpers silent for ``helper_silence`` s count as gone; keep the watch set
+        equal to the committed helpers."""
+        for req in list(self.requests.values()):
+            s = req.session
+            if s.phase is not Phase.COMMITTED or not s.winner:
+                continue
+            heard = self._heard.setdefault(s.winner, now)
+            if now - heard > self.cfg.helper_silence:
+                self._log("helper_silent", request_id=s.request_id, helper_id=s.winner,
+                          silent_for=round(now - heard, 2))
+                self._heard.pop(s.winner, None)
+                self._apply(req, s.helper_lost(s.winner, now))
+        watched = self._committed_helpers()
+        if watched != self._watched:
+            for robot in self._watched - watched:
+                self._heard.pop(robot, None)
+            self._watched = watched
+            self._out.append(Watch(watched))
+
     def on_world(self, robots: Sequence[PeerState], pallets: Sequence[Cell],
                  now: float) -> list[Effect]:
         """Ground truth from the simulator: own cell and progress, the others' plans."""
@@ -426,12 +479,8 @@ class RobotAgent:
                 if int(r.plan_revision) == self.plan_revision:
                     self.plan_step = int(r.plan_step)
             else:
-                mark = (int(r.plan_revision), int(r.plan_step))
-                if self._progress.get(r.robot_id) not in (None, mark):
-                    for req in self.requests.values():
-                        self._apply(req, req.session.on_progress(r.robot_id, now))
-                self._progress[r.robot_id] = mark
-        for rid in [k for k in self._progress if k not in world]:
+                self._note_progress(r.robot_id, (int(r.plan_revision), int(r.plan_step)), now)
+        for rid in [k for k in self._progress if k not in world and k not in self._watched]:
             del self._progress[rid]
         self._world = world
         self._check_help_done()

@@ -47,7 +47,8 @@ def check_values(values: dict[str, Any]) -> str:
     if problem:
         return problem
     for name in ("bidding_window", "ack_timeout", "max_ack_wait", "retry_delay",
-                 "planner_timeout", "state_period", "step_period", "commit_margin"):
+                 "planner_timeout", "state_period", "step_period", "commit_margin",
+                 "helper_silence"):
         if not float(values.get(name, 1.0)) > 0:
             return f"{name} must be > 0"
     if float(values.get("ack_backoff", 1.0)) < 1.0:
@@ -80,4 +81,5 @@ def agent_config(robot_id: str, values: dict[str, Any], *, planner_wait: float) 
     return AgentConfig(robot_id=robot_id, robot_type=str(v["robot_type"]),
                        capabilities=str(v["capabilities"]),
                        start_cell=(int(v["start_cell"][0]), int(v["start_cell"][1])),
-                       tasks=tuple(v["tasks"]), session=session, planner_wait=planner_wait)
+                       tasks=tuple(v["tasks"]), session=session, planner_wait=planner_wait,
+                       helper_silence=float(v["helper_silence"]))

@@ -91,6 +91,7 @@ from help_agent.robot_agent import (
     RequestIn,
     RobotAgent,
     Think,
+    Watch,
 )
 from help_common import names, validation
 from help_common.convert import (
@@ -198,6 +199,7 @@ class RobotNode(Node):
         self._calls: dict[int, _PendingCall] = {}
         self._held: list[_Held] = []
         self._inbox_pubs: OrderedDict[str, Any] = OrderedDict()
+        self._watches: dict[str, Any] = {}        # committed helper -> its state subscription
         self._epoch = 0
         self._next_graph = 0.0
         self._events_pub = self._make_publisher(String, names.EVENTS, EVENTS_QOS)
@@ -390,6 +392,26 @@ class RobotNode(Node):
                   for r in msg.robots]
         self._run(self.agent.on_world(robots, cells_from_msgs(msg.pallets), _mono()))
 
+    def _watch(self, robots: frozenset[str]) -> None:
+        """Subscribe to the committed helpers' RobotState (heartbeat and progress)."""
+        for robot in [r for r in self._watches if r not in robots]:
+            self.destroy_subscription(self._watches.pop(robot))
+        for robot in sorted(robots - set(self._watches)):
+            if names.is_valid_robot_id(robot):
+                self._watches[robot] = self._make_subscription(
+                    RobotState, names.robot_topic(robot, names.STATE),
+                    lambda msg, robot=robot: self._on_peer_state(robot, msg), STATE_QOS)
+
+    def _on_peer_state(self, robot: str, msg: RobotState) -> None:
+        topic = names.robot_topic(robot, names.STATE)
+        problem = validation.check_robot_state(msg, self.bounds)
+        if not problem and msg.robot_id != robot:
+            problem = f"robot_id {msg.robot_id!r} on the state topic of {robot}"
+        if not self._accept(topic, msg, problem):
+            return
+        self._run(self.agent.on_peer_state(robot, int(msg.plan_revision), int(msg.plan_step),
+                                           _mono()))
+
     def _on_test_faults(self, msg: String) -> None:
         try:
             values = json.loads(msg.data)
@@ -423,6 +445,8 @@ class RobotNode(Node):
                 self._calls.clear()
             elif isinstance(effect, Crash):
                 self._crash(effect.delay)
+            elif isinstance(effect, Watch):
+                self._watch(effect.robots)
 
     def _publish(self, effect: Publish) -> None:
         stamp = self.get_clock().now().to_msg()

@@ -26,6 +26,7 @@ from help_agent.robot_agent import (
     RequestIn,
     RobotAgent,
     Think,
+    Watch,
 )
 from help_common.constants import AckResult, Decision
 from help_common.types import Offer
@@ -65,6 +66,8 @@ class Bus:
         self.events: list[dict] = []
         self.published: list[tuple[str, Publish]] = []
         self.crashed: list[str] = []
+        self.watching: dict[str, frozenset[str]] = {}
+        self.silent: set[str] = set()         # alive, but their state never arrives
         for rid, agent in self.agents.items():
             self.run(rid, agent.start(self.now))
         self.peers()
@@ -85,6 +88,8 @@ class Bus:
             self.events.append({"robot": src, "event": effect.kind, **effect.data})
         elif isinstance(effect, Crash):
             self.crashed.append(src)
+        elif isinstance(effect, Watch):
+            self.watching[src] = effect.robots
         elif isinstance(effect, Think):
             yield src, agent.on_thought(effect.token, effect.work(), "", self.now)
         elif isinstance(effect, CallPlanner):
@@ -144,8 +149,14 @@ class Bus:
         while self.now < end - 1e-9:
             self.now = min(end, self.now + step)
             for rid, agent in self.agents.items():
-                if rid not in self.dead:
-                    self.run(rid, agent.tick(self.now))
+                if rid in self.dead:
+                    continue
+                for robot in sorted(self.watching.get(rid, ())):     # their state heartbeat
+                    peer = self.agents[robot]
+                    if robot not in self.dead and robot not in self.silent:
+                        self.run(rid, agent.on_peer_state(robot, peer.plan_revision,
+                                                          peer.plan_step, self.now))
+                self.run(rid, agent.tick(self.now))
 
     def peers(self) -> None:
         live = [r for r in self.agents if r not in self.dead]
@@ -434,3 +445,31 @@ def test_planner_failure_is_a_decline_with_the_plan_status():
     assert declines and not declines[0]["can_help"] and declines[0]["request_id"] == rid
     assert declines[0]["plan_status"] == int(PlanStatus.INFEASIBLE)
     assert "no path in time" in declines[0]["decline_reason"]
+
+
+def test_a_committed_helper_whose_state_stops_counts_as_gone(bus):
+    """The helper's RobotState is the heartbeat: silent for helper_silence s (the process hung
+    or died without the graph noticing yet) means a re-auction."""
+    bus.agents["mobile_1"].cfg.session = SessionConfig(**{**vars(SESSION),
+                                                          "commit_margin": 60.0})
+    bus.conflict()
+    bus.advance(1.0)
+    assert bus.watching["mobile_1"] == {"forklift_1"}
+    bus.silent.add("forklift_1")
+    bus.advance(AgentConfig("x").helper_silence + 1.0)
+    assert bus.of("helper_silent", "mobile_1")
+    assert bus.of("reauction", "mobile_1")[0]["excluded"] == ["forklift_1"]
+    assert bus.session().winner == "forklift_2"
+    bus.advance(1.0)
+    assert bus.watching["mobile_1"] == {"forklift_2"}
+
+
+def test_progress_in_the_helper_state_pushes_the_deadline(bus):
+    bus.conflict()
+    session = bus.session()
+    f1 = bus.agents["forklift_1"]
+    bus.advance(1.0)
+    deadline = session.next_deadline()
+    f1.plan_step = 1                                  # its own state reports the next step
+    bus.advance(1.0)
+    assert session.next_deadline() > deadline
