@@ -12,8 +12,8 @@
 #                    taken from the current directory). It is emptied first when it is the
 #                    default or holds a previous run (summary.json); otherwise it must be empty.
 #     --no-bags      record no rosbags (then no `ros2 bag info` at the end)
-#     other options go to scripts/run_trials.sh: --strategies LIST, --llm-backend template|llm,
-#                    --bidding-window SECONDS, --horizon H
+#     other options go to scripts/run_trials.sh: --strategies LIST,
+#                    --llm-backend template|llm|llm-local, --bidding-window SECONDS, --horizon H
 #   scripts/demo.sh -h|--help      print this text and exit
 # Runs scripts/setup.sh first (idempotent). The trials run in a ROS domain of their own, printed
 # at the start (ROS_DOMAIN_ID=...); set ROS_DOMAIN_ID yourself to choose it.

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Experiment 2 (paper Sec. IV-B) through the real ROS nodes.
 #   scripts/run_trials.sh --trials 100 --seed 1 --strategies optimal,closest,first [--out DIR]
-#                         [--llm-backend template|llm] [--bidding-window SECONDS (8)]
+#                         [--llm-backend template|llm|llm-local] [--bidding-window SECONDS (8)]
 #                         [--horizon H (80)] [--no-bags]
+#   --llm-backend llm starts one shared llm_node (help_agent.llm_node) that serves every robot;
+#   llm-local loads a model in each robot process (slow on few cores).
 #   scripts/run_trials.sh -h|--help     print this text and exit
 # Writes trial_*.json, summary.md/json, fig3_added_time.png, fig2_paths.png and bags/ (MCAP) to
 # --out (default results/exp2 in the repository; a relative DIR is taken from the current

@@ -523,14 +523,15 @@ def _client_id_from_argv(argv: Sequence[str]) -> str:
 def make_reasoner(backend: str, *, model_path: str = "", model: Any = None,
                   log: LogFn | None = None, n_ctx: int = 2048,
                   n_threads: int | None = None, client_id: str = "", service: str = "",
-                  timeout: float = 60.0) -> Reasoner:
+                  timeout: float | None = None) -> Reasoner:
     """Reasoner for ``backend``.
 
     ``llm`` asks llm_node's Generate ``service`` (default ``names.LLM_SERVICE``) as
     ``client_id`` (default: the process's ROS namespace, else ``pid<N>``), waiting at most
-    ``timeout`` s a call; ``llm-local`` loads ``model_path`` in this process (default: Gemma 3
-    270M GGUF). Raises ``ValueError`` for an unknown backend and ``LanguageModelError`` when the
-    model cannot be loaded, so the caller can report it and fall back.
+    ``timeout`` s a call (default: ``$HELP_LLM_TIMEOUT``, else 60 s); ``llm-local`` loads
+    ``model_path`` in this process (default: Gemma 3 270M GGUF). Raises ``ValueError`` for an
+    unknown backend and ``LanguageModelError`` when the model cannot be loaded, so the caller
+    can report it and fall back.
     """
     name = backend.strip().lower()
     if name == "template":
@@ -543,7 +544,12 @@ def make_reasoner(backend: str, *, model_path: str = "", model: Any = None,
             from help_agent.llm import ServiceLanguageModel
 
             who = client_id or _client_id_from_argv(sys.argv) or f"pid{os.getpid()}"
-            model = ServiceLanguageModel(who, service=service, timeout=timeout)
+            if timeout is None:
+                try:
+                    timeout = float(os.environ.get("HELP_LLM_TIMEOUT", "60"))
+                except ValueError:
+                    timeout = 60.0
+            model = ServiceLanguageModel(who, service=service, timeout=max(timeout, 1.0))
         return LlmReasoner(model, log=log, backend="llm")
     if name == "llm-local":
         if model is None:

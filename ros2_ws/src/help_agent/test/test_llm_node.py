@@ -97,7 +97,8 @@ def test_two_robots_interleaved_are_both_answered_with_prefix_reuse(llm_node):
                 else:
                     prompt = reasoning.need_help_prompt(conflict, picker)
                     grammar = reasoning.need_help_grammar(conflict.cell)
-                out = clients[rid].generate(prompt, grammar=grammar, max_tokens=24,
+                # a few tokens suffice: the test is about queueing and prefix reuse
+                out = clients[rid].generate(prompt, grammar=grammar, max_tokens=4,
                                             stop=("\n\n",), seed=0)
                 results[rid].append((kind, out))
         except BaseException as exc:  # noqa: BLE001 - reported by the test thread
@@ -115,7 +116,7 @@ def test_two_robots_interleaved_are_both_answered_with_prefix_reuse(llm_node):
         for rid, outs in results.items():
             assert [k for k, _ in outs] == ["can", "need", "can"], rid
             for _kind, out in outs:
-                assert out.text.startswith(" yes") or out.text.startswith(" no"), out.text
+                assert out.text.startswith((" yes", " no")), out.text
                 assert out.prompt_eval_tokens > 0 and out.prefix_cache
         calls = [out for outs in results.values() for _, out in outs]
         # each prefix is evaluated once (a miss) at most; every other call only its suffix

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -141,9 +142,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from warehouse_experiments.harness.fleet_client import FleetClient
 
+
     spec = fleet_file.fleet_from_dict(fleet_spec(args.helpers, args.horizon, args.llm_threads))
     domain = 1 + (os.getpid() + 37) % 100
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    # measure the model's latency, however long: no robot gives up on a call first
+    env.setdefault("HELP_LLM_TIMEOUT", str(args.timeout))
     logs = Path(tempfile.mkdtemp(prefix="bench_help_latency_"))
     procs = []
     specs = fleet_file.processes(spec)
@@ -157,6 +161,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     helper_ids = [r["id"] for r in spec.robots if r["id"] != REQUESTER]
     robots = [r["id"] for r in spec.robots]
     client = FleetClient(robots, domain_id=domain, node_name="bench_help_latency")
+
+    def on_term(signum, frame) -> None:  # noqa: ARG001
+        raise KeyboardInterrupt  # stop the fleet's processes on the way out, as on Ctrl-C
+
+    # after rclpy.init (which installs its own handlers): SIGINT/SIGTERM clean up the fleet
+    signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGINT, on_term)
     results: dict[str, list[dict]] = {}
     try:
         client.wait_for_robots(timeout=120)

@@ -172,7 +172,9 @@ class Experiment:
         self.record_bags = record_bags
         self.step_pause = step_pause
         # model calls are queued through one shared llm_node: give reasoning time to finish
-        self.llm_slack = 0.0 if llm_backend == "template" else 120.0
+        # (twice the robots' per-call deadline, $HELP_LLM_TIMEOUT, at least 120 s)
+        self.llm_slack = 0.0 if llm_backend == "template" else max(
+            120.0, 2.0 * float(os.environ.get("HELP_LLM_TIMEOUT", "60") or 60))
         self.domain_id = domain_id if domain_id is not None else int(
             os.environ.get("ROS_DOMAIN_ID", "0"))
         (out_dir / "maps").mkdir(parents=True, exist_ok=True)
