@@ -42,7 +42,8 @@ def test_enforce_drops_warn_delivers_and_both_count(ros_node, tmp_path):
             HelpOffer(request_id="r1", helper_id="forklift_1"), f"/{mode}/help/offers")
         plain.publish(forged)                                             # wrong signer
     wait_for(ros_node, predicate("every message counted and delivered", lambda: all(
-        s.accepted == 1 and s.total() == 2 for s in stats.values()) and len(got["warn"]) == 3,
+        s.accepted == 1 and s.total() == 2 for s in stats.values())
+        and len(got["warn"]) == 3 and len(got["enforce"]) == 1,
         seen=lambda: str({m: s.snapshot() for m, s in stats.items()})), timeout=30)
     assert [m.helper_id for m in got["enforce"]] == ["forklift_1"]
     assert len(got["warn"]) == 3                       # warn delivers what it counted
