@@ -31,6 +31,15 @@ if [ -f "$_wh_root/ros2_ws/install/local_setup.bash" ]; then
   # shellcheck disable=SC1091
   source "$_wh_root/ros2_ws/install/local_setup.bash"
 fi
+# A workspace built by another colcon (e.g. apt's, on /usr/bin/python3) starts its nodes outside
+# the venv; scripts/setup.sh builds with the venv's Python and rebuilds such a workspace.
+_wh_probe="$_wh_root/ros2_ws/install/stl_planner/lib/stl_planner/planner_node"
+if [ -f "$_wh_probe" ] && [ -f "$_wh_root/.venv/bin/python" ] \
+    && [ "$(head -n 1 "$_wh_probe")" != "#!$_wh_root/.venv/bin/python" ]; then
+  echo "env.sh: ros2_ws was built outside the venv (its nodes would miss pyomo, highspy, OpenCV):" \
+    "run scripts/setup.sh" >&2
+fi
+unset _wh_probe
 export WAREHOUSE_HELP_ROOT="$_wh_root"
 # Keep DDS traffic of this project on this machine unless the user chose otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
