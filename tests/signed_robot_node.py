@@ -22,7 +22,7 @@ from help_common.secure_io import (
     make_signed_publisher,
     make_verified_subscription,
 )
-from help_msgs.msg import Conflict
+from help_msgs.msg import Conflict, RobotState
 
 #: Paths a caller could point the robot elsewhere with, read-only in auth mode enforce (robot_id,
 #: planner_service, event_log and the test_* parameters are read-only in every mode already;
@@ -50,6 +50,9 @@ class SignedRobotNode(robot_node.RobotNode):
         claim = None                  # the default: the id the message speaks for
         if msg_type is Conflict:      # only this robot's own detector (or the operator)
             claim = lambda _m: (auth.detector_id(self.robot_id), auth.OPERATOR_ID)  # noqa: E731
+        elif msg_type is RobotState and topic.startswith("/"):   # /<robot>/state: that robot
+            owner = topic.strip("/").split("/")[0]
+            claim = lambda _m: owner  # noqa: E731
         return make_verified_subscription(self, msg_type, topic, self._guarded(topic, callback),
                                           qos, ctx.verifier, claimed_id=claim, mode=ctx.mode,
                                           stats=ctx.stats)
