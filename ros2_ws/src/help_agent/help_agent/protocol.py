@@ -237,6 +237,7 @@ class RequesterSession:
         self.opened_at = now
         self.deadline = now + self.config.bidding_window
         self.expected: set[str] = set(expected_helpers) - {requester_id}
+        self._graph: set[str] = set(self.expected)   # the last live view (re-appearances)
         self.offers: dict[str, Offer] = {}
         self.tried: list[str] = []                # helpers awarded so far, in order
         self.awardee: str | None = None
@@ -271,7 +272,8 @@ class RequesterSession:
         """Refresh the set of live robots whose answers close the window early; a helper lost
         earlier that is live again may be awarded again."""
         live = set(live_robots) - {self.requester_id}
-        back = self.lost & live
+        back = self.lost & (live - self._graph)   # left the graph and came back
+        self._graph = set(live)                   # a copy: expected shrinks on its own
         self.lost -= back
         self.excluded -= back
         self.expected = live
@@ -504,9 +506,10 @@ class RequesterSession:
                            distance=self.distance, exclude=[*self.tried, *self.excluded])
 
     def _maybe_close_early(self, now: float) -> list[Action]:
-        if self.phase is not Phase.COLLECTING or not self.expected:
+        waiting_for = self.expected - self.excluded     # a lost helper will not answer
+        if self.phase is not Phase.COLLECTING or not waiting_for:
             return []
-        if self.expected <= set(self.offers):
+        if waiting_for <= set(self.offers):
             return self._close(now, "every live robot answered")
         return []
 

@@ -408,8 +408,22 @@ def test_helper_lost_after_commit_reauctions_and_is_eligible_once_seen_again():
     actions = s.helper_lost("f1", 1.0)
     assert events(actions, "helper_lost")[0].data["committed"] is True
     assert Rebroadcast(1) in actions and s.excluded == {"f1"}
-    s.update_expected(["f1", "f2"], 1.5)          # f1 is back in the graph
+    s.update_expected(["f2"], 1.5)                # the graph drops f1 ...
+    assert s.excluded == {"f1"}
+    s.update_expected(["f1", "f2"], 2.0)          # ... and f1 is back in the graph
     assert s.excluded == set()
+
+
+def test_silent_helper_still_in_the_graph_stays_excluded_and_is_not_waited_for():
+    s = _committed_session()
+    s.update_expected(["f1", "f2"], 0.5)
+    s.helper_lost("f1", 1.0)                      # silent, but DDS still lists it
+    s.update_expected(["f1", "f2"], 1.5)
+    s.update_expected(["f1", "f2"], 2.5)
+    assert s.excluded == {"f1"}
+    actions = s.on_offer(Offer("f2", True, 6, 2, request_id="r1", attempt=1), 1.6)
+    assert events(actions, "window_closed")      # f2 was the only one to wait for
+    assert [c.helper_id for c in confirmations(actions)] == ["f2"]
 
 
 def test_failed_ack_is_closed_and_reauctions_completed_is_closed_every_time():
