@@ -133,32 +133,27 @@ def test_execution_realises_the_offered_tau(grid):
 
 
 def test_execution_catches_a_plan_through_the_dropped_pallet(grid):
-    """An X_new that drives back over the drop site after placing cannot be executed."""
-    spec = exp2.generate_trial(grid, 1, horizon=80)
+    """An X_new that drives back onto its drop site after placing cannot be executed.
+
+    Such plans came from the help task before it kept the helper off the drop site (#14);
+    here one is made by hand: step off the drop site after placing and back onto it.
+    """
+    spec = exp2.generate_trial(grid, 3, horizon=80)
+    helper = spec.helpers[0]
+    trial = grid.with_regions({k: [list(c) for c in v] for k, v in spec.regions().items()})
     xc = tuple(spec.help_site)
-    for helper in spec.helpers:
-        trial = grid.with_regions({k: [list(c) for c in v] for k, v in spec.regions().items()})
-        orig = plan(trial, helper.start, planning.planner_spec(helper.tasks), horizon=80).path
-        # drop the pallet on a cell of the helper's own way that lies after x_c is reached
-        candidates = [c for c in orig if c != xc and c != (xc[0], xc[1] - 1)
-                      and trial.distance(c, xc) and trial.distance(c, xc) <= 4]
-        for drop in candidates:
-            try:
-                offer = _offer_for(grid, spec, helper, drop)
-            except AssertionError:
-                continue
-            path = [tuple(c) for c in offer["plan"]]
-            placed = path.index(drop, path.index(xc))
-            if drop in path[placed + 1:] and any(c != drop for c in path[placed:]):
-                left = next(i for i in range(placed, len(path)) if path[i] != drop)
-                if drop not in path[left:]:
-                    continue
-                realised = execute.execute_offer(grid, spec.to_dict(), offer)
-                assert not realised.matches
-                assert realised.helper_blocked_steps > 0
-                assert realised.tau_help_world == offer["tau_help"]   # the help itself works
-                return
-    pytest.skip("no plan re-entering its drop site found for this seed")
+    drop = planning.help_site(trial, xc, requester_cell=(xc[0], xc[1] - 1),
+                              helper_cell=helper.start).drop_cell
+    offer = _offer_for(grid, spec, helper, drop)
+    path = [tuple(c) for c in offer["plan"]]
+    placed = path.index(drop, path.index(xc))
+    aside = next(n for n in trial.neighbors(drop) if n != xc)
+    offer["plan"] = [list(c) for c in path[: placed + 1] + [aside, drop] + path[placed + 1:]]
+    realised = execute.execute_offer(grid, spec.to_dict(), offer)
+    assert realised.tau_help_world == offer["tau_help"]       # the help itself is done
+    assert realised.helper_blocked_steps > 0                  # then it stalls at its pallet
+    assert realised.tau_new_realised is None and not realised.matches
+    assert any("tau_new" in p for p in realised.problems)
 
 
 def test_adjacent_drop_is_the_nearest_cell_off_the_requesters_way(grid):
@@ -217,3 +212,27 @@ def test_atomic_write_and_resume_record(tmp_path):
     assert _recorded(target, 80) is None                  # failed trials are run again
     target.write_text("{cut off")
     assert _recorded(target, 80) is None
+
+
+def test_fast_makespan_equals_the_monitors(grid):
+    from stl_planner import monitor, parser
+    from stl_planner.formula import conjoin
+
+    spec = exp2.generate_trial(grid, 2, horizon=80)
+    record = pricing.price_trial(grid, spec, "adjacent")
+    compared = 0
+    for offer in (o for o in record["offers"] if o["can_help"]):
+        helper = next(h for h in spec.helpers if h.robot_id == offer["helper"])
+        trial = execute.trial_grid(grid, record["spec"], offer["help_regions"])
+        names = list(trial.regions)
+        phi_help = parser.parse(offer["help_stl"], regions=names)
+        phi_own = parser.parse(planning.planner_spec(helper.tasks), regions=names)
+        path = [tuple(c) for c in offer["plan"]]
+        # the plan, a stalled copy (waits before the pallet is placed) and a truncated one
+        stalled = path[:3] + [path[2]] * 4 + path[3:]
+        for trajectory in (path, stalled, path[: len(path) // 2]):
+            for phi in (phi_help, phi_own, conjoin(phi_help, phi_own)):
+                assert execute.makespan(phi, trajectory, trial) == monitor.makespan(
+                    phi, trajectory, trial)
+                compared += 1
+    assert compared >= 9

@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass
 
 from help_agent import planning
 from stl_planner import monitor, parser
-from stl_planner.formula import conjoin
+from stl_planner.formula import Formula, PickPlace, conjoin, conjuncts
 from stl_planner.gridmap import GridMap
 from stl_planner.planner import plan
 from warehouse_sim.world import World
@@ -72,6 +72,31 @@ class Realised:
         d = asdict(self)
         d["matches"] = self.matches
         return d
+
+
+def makespan(formula: Formula, trajectory: Sequence[Cell], grid: GridMap) -> int | None:
+    """T(formula; trajectory) exactly as ``stl_planner.monitor.makespan``, but faster.
+
+    A top-level ``pnp(p, q)`` conjunct cannot hold on X(0..k) before q is visited (``F(q)``,
+    with no q before the first p), so the search for the smallest k starts at the latest such
+    first visit instead of 0; every candidate k is still decided by the monitor.
+    """
+    cells = [tuple(c) for c in trajectory]
+    lower = 0
+    for term in conjuncts(formula):
+        if not isinstance(term, PickPlace):
+            continue
+        picks, places = grid.region_cells(term.pick), grid.region_cells(term.place)
+        first_pick = next((i for i, c in enumerate(cells) if c in picks), None)
+        if first_pick is None:
+            return None
+        first_place = next((i for i in range(first_pick, len(cells)) if cells[i] in places),
+                           None)
+        if first_place is None:
+            return None
+        lower = max(lower, first_place)
+    return next((k for k in range(lower, len(cells)) if monitor.holds(formula, cells, grid, 0, k)),
+                None)
 
 
 def trial_grid(base: GridMap, spec: Mapping, help_regions: Mapping[str, Sequence] | None = None
@@ -141,8 +166,8 @@ def execute_offer(base: GridMap, spec: Mapping, offer: Mapping) -> Realised:
         if e.kind in ("pick_failed", "place_failed") and e.robot_id == "helper" and \
                 e.cell in (xc, drop):
             problems.append(f"{e.kind} at {e.cell} (step {e.step})")
-    help_monitor = monitor.makespan(phi_help, trajectory, grid)
-    new_real = monitor.makespan(phi_new, trajectory, grid)
+    help_monitor = makespan(phi_help, trajectory, grid)
+    new_real = makespan(phi_new, trajectory, grid)
 
     original = plan(grid, start, planning.planner_spec(helper["tasks"]),
                     horizon=int(spec["horizon"]))
@@ -152,7 +177,7 @@ def execute_offer(base: GridMap, spec: Mapping, offer: Mapping) -> Realised:
     else:
         orig_traj, _, _ = run_plan(grid, start, [tuple(c) for c in original.path],
                                    planning.task_spec(helper["tasks"]))
-        orig_real = monitor.makespan(phi_orig, orig_traj, grid)
+        orig_real = makespan(phi_orig, orig_traj, grid)
     tau_new_real = (new_real - orig_real) if new_real is not None and orig_real is not None \
         else None
 
@@ -206,12 +231,12 @@ def ros_realised(record: Mapping, base: GridMap) -> dict | None:
     placed = next((i + 1 for i, s in enumerate(steps) if s["pallet_on_drop"]), None)
     start_req = tuple(trace["requester_start"])
     resumed = next((i for i, s in enumerate(steps) if tuple(s["requester"]) != start_req), None)
-    new_real = monitor.makespan(phi_new, trajectory, grid)
+    new_real = makespan(phi_new, trajectory, grid)
     out = {
         "helper": winner,
         "tau_help": int(offer["tau_help"]), "tau_new": int(offer["tau_new"]),
         "tau_help_world": placed,
-        "tau_help_monitor": monitor.makespan(phi_help, trajectory, grid),
+        "tau_help_monitor": makespan(phi_help, trajectory, grid),
         "new_makespan_realised": new_real,
         "tau_new_realised": None if new_real is None else new_real - int(offer["orig_makespan"]),
         "requester_wait": resumed,

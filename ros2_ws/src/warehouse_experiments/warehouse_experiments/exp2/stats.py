@@ -4,7 +4,7 @@ Plain Python (no numpy needed). Every figure is a statistic of per-trial pairs
 ``(o_t, h_t)`` = (added time of ``optimal``, added time of a heuristic) in trial ``t``; its 95%
 interval is the percentile bootstrap over trials (trials resampled with replacement, the
 statistic recomputed on each resample, ``resamples`` times, seeded so that a rerun gives the
-same interval).
+same interval; the same resamples serve every statistic over the same number of trials).
 
 The paper reports "efficiency gains" (26% over H1, 40% over H2) without saying relative to what,
 so three readings are given side by side:
@@ -16,6 +16,7 @@ so three readings are given side by side:
 
 from __future__ import annotations
 
+import functools
 import math
 import random
 import statistics
@@ -73,16 +74,21 @@ def bootstrap(
     if n == 0:
         return Estimate(math.nan, math.nan, math.nan, 0)
     value = statistic(items)
-    rng = random.Random(seed)
     values = []
-    for _ in range(resamples):
-        sample = [items[rng.randrange(n)] for _ in range(n)]
-        v = statistic(sample)
+    for picks in _resample_indices(n, resamples, seed):
+        v = statistic([items[i] for i in picks])
         if not math.isnan(v):
             values.append(v)
     values.sort()
     alpha = (1.0 - level) / 2
     return Estimate(value, percentile(values, alpha), percentile(values, 1 - alpha), n)
+
+
+@functools.lru_cache(maxsize=16)
+def _resample_indices(n: int, resamples: int, seed: int) -> tuple[tuple[int, ...], ...]:
+    """The bootstrap's resamples (index lists), the same for every statistic over n items."""
+    rng = random.Random(seed)
+    return tuple(tuple(rng.randrange(n) for _ in range(n)) for _ in range(resamples))
 
 
 def mean(values: Sequence[float]) -> float:

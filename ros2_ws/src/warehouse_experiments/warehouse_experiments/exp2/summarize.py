@@ -349,6 +349,14 @@ def _strip(analysis: Mapping) -> dict:
     return out
 
 
+def _analyse_file(job: tuple[Path, bool, int]) -> dict[str, Any]:
+    path, execute_offers, resamples = job
+    analysis = analyse(load_records(path), GridMap.load(default_map_path()),
+                       execute_offers=execute_offers, resamples=resamples)
+    print(f"{path.name}: {analysis['trials']} trials", file=sys.stderr)
+    return analysis
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="summarize_trials",
@@ -362,6 +370,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-execute", action="store_true",
                         help="skip executing the offers in the simulator core")
     parser.add_argument("--resamples", type=int, default=stats.DEFAULT_RESAMPLES)
+    parser.add_argument("--jobs", type=int, default=2, help="set-ups analysed in parallel")
     args = parser.parse_args(argv)
     out = args.out or args.records
     if args.pack is not None:
@@ -370,17 +379,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         records = load_records(args.pack)
         pack(records, args.records / f"{args.as_name}.jsonl.gz")
         print(f"packed {len(records)} records into {args.records / args.as_name}.jsonl.gz")
-    grid = GridMap.load(default_map_path())
     files = {p.name.removesuffix(".jsonl.gz"): p for p in args.records.glob("*.jsonl.gz")}
     order = [s for s in SETUPS if s in files] + sorted(s for s in files if s not in SETUPS)
     if not order:
         print(f"summarize_trials: no *.jsonl.gz records in {args.records}", file=sys.stderr)
         return 1
-    analyses = {}
-    for setup in order:
-        analyses[setup] = analyse(load_records(files[setup]), grid,
-                                  execute_offers=not args.no_execute, resamples=args.resamples)
-        print(f"{setup}: {analyses[setup]['trials']} trials", file=sys.stderr)
+    jobs = [(files[s], not args.no_execute, args.resamples) for s in order]
+    if args.jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(args.jobs) as pool:
+            results = list(pool.map(_analyse_file, jobs))
+    else:
+        results = [_analyse_file(job) for job in jobs]
+    analyses = dict(zip(order, results, strict=True))
     text = markdown(analyses)
     write_atomic_bytes(out / "summary.md", (text + "\n").encode())
     write_atomic_bytes(out / "summary.json", json.dumps(
