@@ -236,3 +236,19 @@ def test_fast_makespan_equals_the_monitors(grid):
                     phi, trajectory, trial)
                 compared += 1
     assert compared >= 9
+
+
+def test_a_failed_atomic_write_leaves_neither_a_partial_file_nor_a_temporary(tmp_path,
+                                                                             monkeypatch):
+    import errno
+    import os
+
+    target = tmp_path / "trial_000002.json"
+
+    def full(*_args):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", full)
+    with pytest.raises(OSError, match="No space"):
+        write_atomic(target, "{}")
+    assert list(tmp_path.iterdir()) == []
