@@ -8,9 +8,8 @@ fleet keystore), the operator (the operator key drives the simulator through the
 ~/control service) and the outsider (no key, another robot's key, a key of its own).
 
 Part 2 (``test_fleet_resolves_conflict_and_ignores_outsiders``): the issue's "done when" with a
-planner, the simulator, a detector and two robots. Until help_agent.robot_node signs by itself,
-the robots run as ``tests/signed_robot_node.py`` (robot_node with its two I/O hooks wired to
-help_common.secure_io, the wiring the README's Security section describes).
+planner, the simulator, a detector and two robots (help_agent.robot_node, which signs and
+verifies through help_common.secure_io).
 """
 
 from __future__ import annotations
@@ -323,7 +322,6 @@ def test_replayed_bag_leaves_the_live_simulator_alone(secure_sim, ros_domain, tm
 
 
 # ---------------------------------------------------------------------- part 2: the fleet
-SIGNED_ROBOT = Path(__file__).with_name("signed_robot_node.py")
 
 
 @pytest.fixture
@@ -394,12 +392,8 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
     keys = tmp_path / "keys"
     env = dict(ros_env(quiet_domain), **fleet_launch.security_env(fleet, keystore_dir=keys))
     group = ProcessGroup(tmp_path / "logs", env)
-    robot_signs = fleet_launch.default_auth_mode() == "enforce"   # robot_node wired itself
     for spec in fleet_launch.processes(fleet, scenario_dir=str(tmp_path)):
-        argv = list(spec.argv)
-        if spec.role == "robot" and not robot_signs:
-            argv[1:3] = [str(SIGNED_ROBOT)]          # python -m help_agent.robot_node -> wrapper
-        group.start(spec.name, argv)
+        group.start(spec.name, list(spec.argv))
     tn = TestNode(quiet_domain, "security_fleet_test")
     try:
         node = tn.node

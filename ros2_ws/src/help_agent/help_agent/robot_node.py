@@ -93,6 +93,7 @@ from help_agent.robot_agent import (
     Think,
     Watch,
 )
+from help_common import auth as fleet_auth
 from help_common import names, validation
 from help_common.convert import (
     cell_from_msg,
@@ -103,6 +104,12 @@ from help_common.convert import (
     regions_to_msgs,
 )
 from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS, WORLD_QOS
+from help_common.secure_io import (
+    AuthContext,
+    auth_from_node,
+    make_signed_publisher,
+    make_verified_subscription,
+)
 from help_msgs.msg import (
     Conflict,
     HelpAck,
@@ -160,6 +167,12 @@ def _fill(msg: Any, fields: dict) -> Any:
             value = regions_to_msgs(value)
         setattr(msg, key, value)
     return msg
+
+
+#: Paths that could point the robot elsewhere: read-only in auth mode enforce (robot_id,
+#: planner_service, event_log and the test_* parameters are read-only in every mode;
+#: map_file stays settable because the Experiment-2 runner sets it per trial).
+ENFORCE_READ_ONLY = frozenset({"model_path", "llm_service"})
 
 
 class RobotNode(Node):
@@ -231,14 +244,38 @@ class RobotNode(Node):
 
     # ================================================================= the two hooks
 
+    def _auth_context(self) -> AuthContext:
+        """The robot's signer and verifier (keystore and mode from the node's auth settings)."""
+        ctx = getattr(self, "_auth", None)
+        if ctx is None:
+            ctx = self._auth = auth_from_node(self, self.robot_id)
+        return ctx
+
     def _make_publisher(self, msg_type: type, topic: str, qos: Any):
-        """Every publisher of the node (message signing hooks in here)."""
-        return self.create_publisher(msg_type, topic, qos)
+        """Every publisher of the node: messages are signed as this robot."""
+        return make_signed_publisher(self, msg_type, topic, qos, self._auth_context().signer)
 
     def _make_subscription(self, msg_type: type, topic: str,
                            callback: Callable[[Any], None], qos: Any):
-        """Every subscription of the node (verification hooks in here), under the guard."""
-        return self.create_subscription(msg_type, topic, self._guarded(topic, callback), qos)
+        """Every subscription of the node: verified before the (guarded) callback sees it.
+
+        A message must be signed by the id it speaks for (requester_id / helper_id /
+        robot_id); conflicts only by this robot's own detector or the operator; a
+        ``/<robot>/state`` only by that robot; world state only by the simulator.
+        """
+        ctx = self._auth_context()
+        claim = None
+        if msg_type is Conflict:
+            def claim(_msg: Any) -> tuple[str, str]:
+                return (fleet_auth.detector_id(self.robot_id), fleet_auth.OPERATOR_ID)
+        elif msg_type is RobotState and topic.startswith("/"):
+            owner = topic.strip("/").split("/")[0]
+
+            def claim(_msg: Any) -> str:
+                return owner
+        return make_verified_subscription(self, msg_type, topic, self._guarded(topic, callback),
+                                          qos, ctx.verifier, claimed_id=claim, mode=ctx.mode,
+                                          stats=ctx.stats)
 
     def _guarded(self, what: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         """Last resort: an exception never leaves a callback. Each time it fires is a bug,
@@ -277,10 +314,15 @@ class RobotNode(Node):
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
         try:
             values = dict(self.values)
+            enforcing = self._auth_context().enforcing
             for p in params:
                 if p.name in READ_ONLY_PARAMS and p.value != self.values.get(p.name):
                     return SetParametersResult(successful=False,
                                                reason=f"{p.name} is read-only after start")
+                if enforcing and p.name in ENFORCE_READ_ONLY and p.value != self.values.get(
+                        p.name):
+                    return SetParametersResult(
+                        successful=False, reason=f"{p.name} is read-only in auth mode enforce")
                 values[p.name] = p.value
             if values.get("tasks") is None:
                 values["tasks"] = []
@@ -328,6 +370,10 @@ class RobotNode(Node):
         return f"{int(time.time() * 1000) % 100000000:08d}"
 
     def _on_reset_service(self, request: Trigger.Request, response: Trigger.Response):
+        if self._auth_context().enforcing:
+            response.success = False
+            response.message = "~/reset is disabled in auth mode enforce (restart the robot)"
+            return response
         self._run(self.agent.reset("~/reset called", _mono(), self._nonce()))
         response.success = True
         response.message = f"{self.robot_id} reset to {list(self.agent.cell)}"

@@ -175,15 +175,8 @@ def _with_security(fleet: Fleet, data: dict[str, Any], source: str) -> Fleet:
 
 
 def default_auth_mode() -> str:
-    """``enforce``, unless help_agent.robot_node does not sign yet: then ``warn`` (a fleet whose
-    robots do not sign would drop the robots' own messages in enforce mode)."""
-    spec = importlib.util.find_spec(ROBOT_MODULE)
-    try:
-        signs = spec is not None and spec.origin is not None and "make_signed_publisher(" in Path(
-            spec.origin).read_text(encoding="utf-8")
-    except OSError:
-        signs = False
-    return "enforce" if signs else "warn"
+    """The fleet-wide default: every message must be signed by the id it speaks for."""
+    return "enforce"
 
 
 def security_env(fleet: Fleet, *, keystore_dir: str | Path | None = None,
