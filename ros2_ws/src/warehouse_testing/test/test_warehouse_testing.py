@@ -44,6 +44,7 @@ def test_leases_are_exclusive_and_in_the_safe_range(tmp_path):
 def test_all_ids_taken_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(domains, "LAST_ID", domains.FIRST_ID + 1)
     held = [domains.allocate(tmp_path), domains.allocate(tmp_path)]
+    monkeypatch.setattr(domains, "domain_in_use", lambda _d: False)
     with pytest.raises(RuntimeError, match="all ROS domain ids 50..51 are leased"):
         domains.allocate(tmp_path)
     for lease in held:
@@ -79,6 +80,26 @@ def test_a_killed_holder_gives_its_id_back(tmp_path):
     lease = domains.allocate(tmp_path)
     assert 1 <= lease.domain_id <= 101
     lease.release()
+
+
+def test_a_domain_with_a_running_participant_is_skipped(tmp_path, monkeypatch, ros_domain):
+    """A DDS participant started without a lease (here: this module's own) makes its domain
+    busy for the allocator."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    node = rclpy.create_node("squatter", context=context)
+    try:
+        assert domains.domain_in_use(ros_domain)
+        monkeypatch.setattr(domains, "FIRST_ID", ros_domain)
+        monkeypatch.setattr(domains, "LAST_ID", ros_domain)
+        with pytest.raises(RuntimeError, match="leased or in use"):
+            domains.allocate(tmp_path)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
 
 
 def test_ros_env_does_not_touch_os_environ(monkeypatch):

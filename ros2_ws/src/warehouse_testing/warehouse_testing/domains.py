@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import socket
 import tempfile
 from pathlib import Path
 
@@ -61,11 +62,30 @@ class DomainLease:
         return f"DomainLease({self.domain_id}, held={self.held})"
 
 
+def domain_in_use(domain_id: int, participants: int = 4) -> bool:
+    """Whether a DDS participant already runs on ``domain_id`` on this machine.
+
+    Why: a process that picked its domain without a lease (a fleet, a trial run, an older test)
+    holds no lock file. RTPS gives the i-th participant of domain d the metatraffic unicast port
+    7400 + 250 d + 10 + 2 i, bound without address reuse, so a port that cannot be bound means
+    that domain is taken.
+    """
+    for index in range(participants):
+        port = 7400 + 250 * int(domain_id) + 10 + 2 * index
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            try:
+                probe.bind(("0.0.0.0", port))
+            except OSError:
+                return True
+    return False
+
+
 def allocate(directory: Path | None = None) -> DomainLease:
     """Lease a free domain id in [FIRST_ID, LAST_ID]; RuntimeError if all are taken.
 
-    The search starts at an offset derived from the pid so that concurrent test processes
-    rarely contend for the same lock file.
+    An id is free when no other lease holds its lock file and no DDS participant is running on
+    it (see :func:`domain_in_use`). The search starts at an offset derived from the pid so that
+    concurrent test processes rarely contend for the same lock file.
     """
     directory = directory or lock_dir()
     directory.mkdir(parents=True, exist_ok=True)
@@ -87,11 +107,15 @@ def allocate(directory: Path | None = None) -> DomainLease:
         except OSError:
             os.close(fd)
             continue
+        if domain_in_use(domain_id):
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+            continue
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         return DomainLease(domain_id, fd, path)
-    raise RuntimeError(f"all ROS domain ids {FIRST_ID}..{LAST_ID} are leased (locks in "
-                       f"{directory}); too many concurrent test processes")
+    raise RuntimeError(f"all ROS domain ids {FIRST_ID}..{LAST_ID} are leased or in use (locks "
+                       f"in {directory}); too many concurrent test processes or fleets")
 
 
 def ros_env(domain_id: int, base: dict[str, str] | None = None, **extra: str) -> dict[str, str]:
