@@ -124,6 +124,113 @@ def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float) -
             "plan_seconds": plan, "stl_sources": sources}
 
 
+def engine_round(helpers: int, *, threads: int, reference: bool) -> dict:
+    """The model work of one help round, in-process through llm_node's core (no DDS, no robots).
+
+    The requester's need-help call, then each helper's can-help and offer->STL calls, through
+    one ``LlmService`` on one ``LlamaCppModel``, exactly as llm_node serves them (prefix states,
+    greedy grammar fast path). Wall and CPU seconds per call: the sum of the helpers' calls is
+    the model's share of request->ACCEPT; CPU seconds are what a machine of one's own would
+    need. With ``reference``, the first can-help prompt is also decoded by llama-cpp-python's
+    ``create_completion`` (the llm-local path) to compare.
+    """
+    from help_agent import nl2tl, planning, reasoning
+    from help_agent.llm import LlamaCppModel
+    from help_agent.llm_service import LlmService, Request
+    from stl_planner.gridmap import GridMap, default_map_path
+
+    grid = GridMap.load(default_map_path())
+    model = LlamaCppModel(n_threads=threads or None)
+    service = LlmService(model)
+    picker = reasoning.RobotProfile(REQUESTER, "mobile_picker",
+                                    default_capabilities("mobile_picker"), (7, 3))
+    conflict = reasoning.ConflictInfo("c", "A pallet blocks the picking aisle", "pallet", X_C)
+    site = planning.help_site(grid, X_C, requester_cell=(7, 3))
+    need = reasoning.TemplateReasoner().need_help(conflict, picker)
+    request = reasoning.RequestInfo("r", REQUESTER, need.description, conflict.description, X_C,
+                                    need.required, picker.capabilities)
+    calls: list[dict] = []
+
+    def call(kind: str, robot: str, prefix: str, suffix: str, grammar: str, max_tokens: int,
+             stop: tuple[str, ...]) -> str:
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = service.submit(Request(robot, prefix, suffix, grammar, max_tokens, stop, 0.0, 0,
+                                        3600.0)).wait(3700.0)
+        calls.append({"kind": kind, "robot": robot, "status": result.status,
+                      "wall_seconds": round(time.perf_counter() - wall, 3),
+                      "cpu_seconds": round(time.process_time() - cpu, 3),
+                      "prefix_cache": result.prefix_cache,
+                      "prompt_tokens": result.prompt_tokens,
+                      "prompt_eval_tokens": result.prompt_eval_tokens,
+                      "completion_tokens": result.completion_tokens, "text": result.text})
+        return result.text
+
+    try:
+        call("need_help", REQUESTER, reasoning.need_help_prefix(),
+             reasoning.need_help_suffix(conflict, picker), reasoning.need_help_grammar(X_C), 64,
+             ("\n\n",))
+        regions = sorted(grid.regions)
+        allowed = list(dict.fromkeys([*regions, site.help_region, site.drop_region]))
+        for i in range(helpers):
+            me = reasoning.RobotProfile(f"forklift_{i + 1}", "forklift",
+                                        default_capabilities("forklift"),
+                                        HELPER_CELLS[i % len(HELPER_CELLS)])
+            call("can_help", me.robot_id, reasoning.can_help_prefix(),
+                 reasoning.can_help_suffix(request, me), reasoning.can_help_grammar(), 64,
+                 ("\n\n",))
+            answer = reasoning.TemplateReasoner().can_help(request, me, distance=10, site=site)
+            lifted, names_map = nl2tl.lift(reasoning.stl_query(answer, site),
+                                           [(n, n) for n in allowed])
+            call("offer_to_stl", me.robot_id, reasoning.stl_prefix(),
+                 nl2tl.prompt_suffix(lifted, label="STL"),
+                 nl2tl.answer_gbnf(reasoning.stl_grammar_for(list(names_map))),
+                 reasoning.STL_MAX_TOKENS, ("\n",))
+        out: dict = {"calls": calls, "threads": threads or os.cpu_count()}
+        if reference:
+            me = reasoning.RobotProfile("forklift_1", "forklift",
+                                        default_capabilities("forklift"), HELPER_CELLS[0])
+            prompt = reasoning.can_help_prompt(request, me)
+            # twice: the second call finds the whole prompt in the KV cache, so it times only
+            # the decoding, as the fast path's can-help calls that restored their prefix
+            for _ in range(2):
+                wall, cpu = time.perf_counter(), time.process_time()
+                ref = model.generate(prompt, grammar=reasoning.can_help_grammar(),
+                                     max_tokens=64, stop=("\n\n",), temperature=0.0, seed=0)
+            out["create_completion_reference"] = {
+                "wall_seconds": round(time.perf_counter() - wall, 3),
+                "cpu_seconds": round(time.process_time() - cpu, 3),
+                "completion_tokens": ref.completion_tokens, "text": ref.text,
+                "same_text_as_fast_path": ref.text == next(
+                    c["text"] for c in calls if c["kind"] == "can_help")}
+        return out
+    finally:
+        service.close()
+
+
+def print_engine(result: dict) -> None:
+    calls = result["calls"]
+    print(f"\nmodel work of one help round, in-process (llm_node's core), "
+          f"{result['threads']} llama.cpp threads, {os.cpu_count()} CPU cores")
+    print(f"  {'call':14s} {'robot':11s} {'wall s':>8s} {'CPU s':>7s} {'prefix':9s} "
+          f"{'evaluated/prompt tok':>21s} {'out tok':>7s}")
+    for c in calls:
+        print(f"  {c['kind']:14s} {c['robot']:11s} {c['wall_seconds']:8.2f} "
+              f"{c['cpu_seconds']:7.2f} {c['prefix_cache']:9s} "
+              f"{c['prompt_eval_tokens']:>10d}/{c['prompt_tokens']:<10d} "
+              f"{c['completion_tokens']:7d}")
+    helpers = [c for c in calls if c["kind"] != "need_help"]
+    wall = sum(c["wall_seconds"] for c in helpers)
+    cpu = sum(c["cpu_seconds"] for c in helpers)
+    print(f"  helpers' calls in all (the model's share of request->ACCEPT): {wall:.2f} s wall, "
+          f"{cpu:.2f} CPU s (over {result['threads']} threads: >= {cpu / result['threads']:.2f} "
+          f"s on an otherwise idle machine)")
+    ref = result.get("create_completion_reference")
+    if ref:
+        print(f"  create_completion on the same can-help prompt: {ref['wall_seconds']:.2f} s wall, "
+              f"{ref['cpu_seconds']:.2f} CPU s, {ref['completion_tokens']} tokens, same text: "
+              f"{ref['same_text_as_fast_path']}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench_help_latency", description=__doc__.split("\n")[0])
     ap.add_argument("--backend", choices=["template", "llm", "llm-local", "both"],
@@ -137,7 +244,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="llama.cpp threads of the shared llm_node (0 = every core)")
     ap.add_argument("--timeout", type=float, default=600.0, help="per round (s)")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
+    ap.add_argument("--engine-only", action="store_true",
+                    help="only the model work of one round, in-process (no DDS, no robots)")
+    ap.add_argument("--reference", action="store_true",
+                    help="with --engine-only: also decode one prompt with create_completion")
     args = ap.parse_args(argv)
+    if args.engine_only:
+        result = engine_round(args.helpers, threads=args.node_threads,
+                              reference=args.reference)
+        print_engine(result)
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=1))
+        return 0 if all(c["status"] == 0 for c in result["calls"]) else 1
     backends = ["template", "llm"] if args.backend == "both" else [args.backend]
 
     from warehouse_experiments.harness.fleet_client import FleetClient
@@ -181,7 +299,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 continue
             results[backend] = []
             for k in range(args.rounds + 1):          # round 0 warms caches, not reported
-                r = run_round(client, helper_ids, f"bench-{backend}-{k}", args.timeout)
+                try:
+                    r = run_round(client, helper_ids, f"bench-{backend}-{k}", args.timeout)
+                except TimeoutError as exc:
+                    print(f"{backend} round {k}: no result: {exc}", flush=True)
+                    results.setdefault(f"{backend}_failed_rounds", []).append(
+                        {"round": k, "error": str(exc)})
+                    continue
                 if k:
                     results[backend].append(r)
                 print(f"{backend} round {k}{' (warm-up)' if not k else ''}: request->ACCEPT "
@@ -200,6 +324,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"\nrequest -> confirmation latency, {args.helpers} helpers, horizon {args.horizon}, "
           f"{args.rounds} rounds (+1 warm-up), {os.cpu_count()} CPU cores; logs in {logs}")
     for backend, rounds in results.items():
+        if backend.endswith("_failed_rounds") or not rounds:
+            continue
         print(f"\n[{backend}]")
         for key in ("conflict_to_request", "request_to_accept", "request_to_committed"):
             print(f"  {key:22s} {_stats([r[key] for r in rounds])} s")
