@@ -70,6 +70,14 @@ def test_paired_tests_use_only_shared_items():
     (test,) = [t for t in bench.paired_tests(rows) if t.shots == 5]
     assert (test.a, test.b, test.shared, test.a_only, test.b_only) == ("F", "F+C", 10, 6, 0)
     assert test.p == pytest.approx(2 / 64)
+    # a baseline (shots 0) is paired with the LLM variants of each shot count, on shared items
+    rows += [_row("lookup", 0, 0, i, i % 2 == 0) for i in range(5)]
+    rows += [_row("NN-copy", 0, 0, i, True) for i in range(5)]
+    tests = {(t.shots, t.a, t.b): t for t in bench.paired_tests(rows)}
+    lookup_f = tests[(5, "F", "lookup")]
+    assert (lookup_f.shared, lookup_f.a_only, lookup_f.b_only) == (5, 2, 0)
+    assert (20, "F", "lookup") in tests and (0, "NN-copy", "lookup") in tests
+    assert (5, "NN-copy", "lookup") not in tests
 
 
 def test_summary_cells_rates_and_paper_numbers():

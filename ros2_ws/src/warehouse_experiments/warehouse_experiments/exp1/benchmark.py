@@ -705,6 +705,13 @@ def paired_tests(
     groups: dict[tuple[str, int], list[str]] = defaultdict(list)
     for split, shots, variant in outcome:
         groups[(split, shots)].append(variant)
+    # the no-LLM baselines (shots 0) are paired with the LLM variants of every shot count
+    shots_of = {(split, shots, v): shots for split, shots, v in outcome}
+    for (split, shots), variants in list(groups.items()):
+        if shots:
+            for v in groups.get((split, 0), []):
+                variants.append(v)
+                shots_of[(split, shots, v)] = 0
     tests = []
     for (split, shots), variants in sorted(groups.items(), key=lambda kv: (kv[0][0], -kv[0][1])):
         variants = sorted(variants, key=lambda v: (_variant_order(v), v))
@@ -712,7 +719,10 @@ def paired_tests(
         for a, b in candidates:
             if a not in variants or b not in variants:
                 continue
-            ra, rb = outcome[(split, shots, a)], outcome[(split, shots, b)]
+            if shots and shots_of[(split, shots, a)] == shots_of[(split, shots, b)] == 0:
+                continue  # two baselines: tested once, in their own (shots 0) group
+            ra = outcome[(split, shots_of[(split, shots, a)], a)]
+            rb = outcome[(split, shots_of[(split, shots, b)], b)]
             shared = sorted(set(ra) & set(rb))
             if not shared:
                 continue
