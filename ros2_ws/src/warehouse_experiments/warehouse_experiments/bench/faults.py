@@ -226,8 +226,9 @@ class FaultBench:
         index = self._entry(name)
         spec, old = self.experiment.processes.running[index]
         log = open(self.out_dir / "logs" / f"{name}.log", "a")  # noqa: SIM115
-        env = dict(os.environ, ROS_DOMAIN_ID=str(self.experiment.domain_id),
-                   PYTHONUNBUFFERED="1")
+        # the fleet's own environment: domain, auth mode and keystore (a respawned robot that
+        # did not sign would be dropped by everyone)
+        env = self.experiment.processes.env
         proc = subprocess.Popen(spec.argv, stdout=log, stderr=subprocess.STDOUT, env=env,
                                 start_new_session=True)
         self.experiment.processes.running[index] = (spec, proc)

@@ -118,6 +118,7 @@ class FleetProcesses:
 
     def __init__(self, specs: Sequence[fleet_launch.ProcessSpec], log_dir: Path,
                  env: dict[str, str]) -> None:
+        self.env = env                   # also for processes restarted later (bench_faults)
         self.running: list[tuple[fleet_launch.ProcessSpec, subprocess.Popen]] = []
         log_dir.mkdir(parents=True, exist_ok=True)
         self._files = []
