@@ -457,6 +457,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     unknown = sorted(set(faults) - set(FAULTS))
     if unknown:
         parser.error(f"unknown faults {unknown}")
+    def on_term(signum, frame) -> None:  # noqa: ARG001 - SIGTERM stops like Ctrl-C
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     log = out / "faults.jsonl"
