@@ -1,7 +1,7 @@
 """Execute offered help in the simulator core and compare the realised times with the offer.
 
-What an offer promises (paper eq. 4-7, Sec. III-C): the helper j solves
-X_orig = argmin D(X) + T(phi_orig) and X_new = argmin D(X) + T(phi_new) + T(phi_help) with
+What an offer promises (paper Sec. III-C, eqs. 4-5 and the definitions after them): helper j
+solves X_orig = argmin D(X) + T(phi_orig) and X_new = argmin D(X) + T(phi_new) + T(phi_help) with
 phi_new = phi_help & phi_orig, and offers
 
 * tau_help = T(phi_help; X_new): the first step k at which the help task holds on X_new(0..k)
