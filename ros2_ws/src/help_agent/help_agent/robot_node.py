@@ -555,6 +555,8 @@ class RobotNode(Node):
             self._results.put(("thought", epoch, effect.token, fut))
             self._wake.trigger()
 
+        if getattr(self, "_offline", False):
+            return     # shut down: the pool is gone, and work for a request now is moot
         self._pool.submit(effect.work).add_done_callback(done)
 
     def _drain_results(self) -> None:
@@ -708,6 +710,7 @@ class RobotNode(Node):
     def shutdown(self) -> None:
         """Withdraw awards, give up a held help, tell the fleet this robot is offline."""
         self._run(self.agent.shutdown(_mono()))
+        self._offline = True
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
