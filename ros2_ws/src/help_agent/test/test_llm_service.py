@@ -167,7 +167,8 @@ def test_prefix_states_survive_interleaving(engine, service):
                             ("b", PREFIX_B))]
     assert [r.prefix_cache for r in results] == ["miss", "miss", "restored", "restored", "live"]
     suffix = len("a asks")
-    assert [r.prompt_eval_tokens for r in results] == [len(PREFIX_A) + suffix] * 2 + [suffix] * 2 + [0]
+    expected = [len(PREFIX_A) + suffix] * 2 + [suffix] * 2 + [0]
+    assert [r.prompt_eval_tokens for r in results] == expected
     assert all(r.prompt_tokens == len(PREFIX_A) + suffix for r in results)
     assert engine.loads == 2
     stats = service.stats()
