@@ -103,7 +103,13 @@ from help_common.convert import (
     offer_from_msg,
     regions_to_msgs,
 )
-from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS, WORLD_QOS
+from help_common.qos import (
+    CONFLICT_QOS,
+    EVENTS_QOS,
+    PROTOCOL_QOS,
+    STATE_QOS,
+    WORLD_READER_QOS,
+)
 from help_common.secure_io import (
     AuthContext,
     auth_from_node,
@@ -228,7 +234,8 @@ class RobotNode(Node):
         self._make_subscription(HelpConfirmation, names.CONFIRMATIONS, self._on_confirmation,
                                 PROTOCOL_QOS)
         self._make_subscription(Conflict, names.CONFLICTS, self._on_conflict, CONFLICT_QOS)
-        self._make_subscription(WorldState, names.WORLD_STATE, self._on_world, WORLD_QOS)
+        self._make_subscription(WorldState, names.WORLD_STATE, self._on_world,
+                                WORLD_READER_QOS)
         if test_faults:
             self._make_subscription(String, TEST_FAULTS_TOPIC, self._on_test_faults, 10)
         self._planner = self.create_client(PlanPath, self.values["planner_service"])
