@@ -519,7 +519,15 @@ class RobotAgent:
         key = c.conflict_id or f"cell-{c.cell[0]}-{c.cell[1]}"
         if key in self._conflicts_seen:
             self._conflicts_seen.move_to_end(key)
-            return self._drain()                  # the detector re-reports while it persists
+            request = self.requests.get(self._conflicts_seen[key])
+            gave_up = request is not None and request.session.phase in (Phase.FAILED,
+                                                                        Phase.CANCELLED)
+            if not gave_up:
+                return self._drain()              # the detector re-reports while it persists
+            # still there after a round that found no helper: ask again (a new request)
+            self._log("conflict_persists", conflict_id=key,
+                      previous_request=self._conflicts_seen[key])
+            del self._conflicts_seen[key]
         if sum(1 for r in self.requests.values() if r.session.active) >= MAX_OPEN_REQUESTS:
             self._log("ignored", what="too many open requests", conflict_id=key)
             return self._drain()

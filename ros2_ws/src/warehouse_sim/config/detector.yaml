@@ -11,6 +11,7 @@
     min_confidence: 0.3
     clear_frames: 2           # frames without the blockage before it counts as cleared
     confirm_frames: 1         # frames a new blockage must be seen before it is reported
+    republish_every: 4        # re-report a persisting blockage every N frames (0 = once)
     check_without_plan: false # true: an idle robot (no plan ahead) also checks straight ahead
     camera:                   # must match the simulator's camera mounting
       mount_height: 1.4

@@ -59,6 +59,9 @@ class DetectorNode(Node):
         self.declare_parameter("min_confidence", 0.3)
         self.declare_parameter("clear_frames", 2)
         self.declare_parameter("confirm_frames", 1)
+        # a conflict that persists is reported again every N frames under its id (0 = once): a
+        # robot that restarted, or whose request found no helper, hears about it again
+        self.declare_parameter("republish_every", 4)
         self.declare_parameter("check_without_plan", False)
         for name in ("mount_height", "mount_back", "pitch_deg"):
             self.declare_parameter(f"camera.{name}", float(getattr(defaults, name)))
@@ -79,7 +82,8 @@ class DetectorNode(Node):
         )
         self.backend = self._make_backend(self.geometry)
         self.tracker = ConflictTracker(robot_id, int(self._p("clear_frames")),
-                                       int(self._p("confirm_frames")))
+                                       int(self._p("confirm_frames")),
+                                       max(0, int(self._p("republish_every"))))
         self._poses: OrderedDict[int, Pose] = OrderedDict()
         self._pose_arrived = threading.Condition()
         self._last_cell: Cell | None = None
