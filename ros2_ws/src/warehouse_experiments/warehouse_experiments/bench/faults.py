@@ -235,13 +235,13 @@ class FaultBench:
         # a respawned robot starts from its launch parameters: give it the trial set-up again
         params = self._trial_params.get(name)
         if params:
-            deadline = time.monotonic() + 30
+            deadline = time.monotonic() + 90       # a robot starts slowly on a loaded machine
             while time.monotonic() < deadline:
                 try:
                     self.client.set_params(name, **params)
                     break
                 except (TimeoutError, RuntimeError):
-                    time.sleep(0.2)
+                    time.sleep(0.5)
 
     def crashed(self) -> list[str]:
         return [spec.name for spec, proc in self.experiment.processes.running
@@ -344,7 +344,13 @@ class FaultBench:
             trial = self.experiment.run_trial(spec, ["optimal"])
             record.cleared = bool(trial.get("cleared"))
         except Exception as exc:  # noqa: BLE001 - a failed trial is a result, not a crash
-            record.error = f"{type(exc).__name__}: {exc}"
+            if fault == "requester_kill_restart" and injector.injected_at is not None:
+                # the runner waited for the award of the killed picker's request; the
+                # respawned picker asks anew once the detector re-reports the pallet
+                record.cleared, error = self._finish_after_restart(spec)
+                record.error = error
+            else:
+                record.error = f"{type(exc).__name__}: {exc}"
         finally:
             injector.stop()
             self.stop_relay()
@@ -363,13 +369,29 @@ class FaultBench:
         state = self.client.states.get(self.requester)
         record.blocked_at_end = state is not None and state.status == "blocked"
         for timer in self._timers:
-            timer.join(timeout=35)
+            timer.join(timeout=100)
         self._timers.clear()
         record.crashed = self.crashed()
         for name in record.crashed:          # keep the fleet whole for the next trial
             self._restart_robot(name)
         record.seconds = round(time.monotonic() - started, 2)
         return record
+
+    def _finish_after_restart(self, spec) -> tuple[bool, str]:
+        """Step the simulator until the pallet is off the help site and the picker reached its
+        goal (cleared), for at most ``max_steps`` steps."""
+        exp = self.experiment
+        goal = tuple(spec.requester.regions[f"{self.requester}_goal"][0])
+        try:
+            for _ in range(exp.max_steps):
+                exp._sim_step()
+                picker = exp._world_robot(self.requester)
+                moved = exp._pallet_cell("blocker") not in (None, tuple(spec.help_site))
+                if moved and picker is not None and (picker.cell.x, picker.cell.y) == goal:
+                    return True, ""
+        except Exception as exc:  # noqa: BLE001 - a failed trial is a result
+            return False, f"{type(exc).__name__}: {exc}"
+        return False, f"not cleared within {exp.max_steps} steps after the restart"
 
     def _recovery(self, injector: FaultInjector, cleared_at: float | None) -> float | None:
         """Fault -> the first COMMITTED of a surviving helper after it, or -> the conflict
