@@ -49,7 +49,7 @@ import yaml
 
 from help_common import names
 from help_common.capabilities import default_capabilities
-from help_common.convert import offer_from_record, offer_record
+from help_common.convert import cells_from_msgs, offer_from_record, offer_record
 from stl_planner.gridmap import GridMap, default_map_path
 from warehouse_bringup import fleet as fleet_launch
 from warehouse_experiments.exp2 import core as exp2
@@ -460,7 +460,7 @@ class Experiment:
             robot = self._world_robot(winner)
             if robot is None or int(robot.plan_step) != 0:
                 return None
-            cells = [(c.x, c.y) for c in robot.plan]
+            cells = cells_from_msgs(robot.plan)
             return self.world if cells == plan else None
 
         world = self.client.wait_for(adopted, 20.0, f"the simulator adopting {winner}'s plan")

@@ -25,10 +25,10 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from help_common import names
+from help_common.convert import cell_to_msg
 from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS
 from help_msgs.msg import (
     Conflict,
-    GridCell,
     HelpAck,
     HelpConfirmation,
     HelpOffer,
@@ -270,7 +270,7 @@ class FleetClient:
                        object_type: str = "pallet") -> None:
         """Publish a Conflict on ``robot``'s conflicts topic, as its detector would."""
         msg = Conflict(conflict_id=conflict_id, robot_id=robot, description=description,
-                       object_type=object_type, cell=GridCell(x=int(cell[0]), y=int(cell[1])),
+                       object_type=object_type, cell=cell_to_msg(cell),
                        confidence=1.0, detector="fleet_client")
         pub = self._conflict_pubs[robot]
         if self.signer is not None:
