@@ -101,7 +101,9 @@ def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float) -
     t_acc = client.first_time("confirmations",
                               lambda m: m.request_id == rid and m.decision == 1)
     t_com = client.first_time("acks", lambda m: m.request_id == rid and m.result == 1)
-    client.wait_for(lambda: len(client.answers(rid)) == len(helper_ids), 30, "every answer")
+    # with a queued model the slowest helpers answer long after the award
+    client.wait_for(lambda: len(client.answers(rid)) == len(helper_ids), timeout,
+                    "every answer")
     answers = client.answers(rid)
     llm_events = [e for e in list(client.events)[first_event:] if e.get("event") == "llm"
                   and e.get("robot") in helper_ids and "seconds" in e]
