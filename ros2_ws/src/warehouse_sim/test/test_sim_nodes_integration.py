@@ -137,12 +137,15 @@ def test_blocked_robot_gets_one_conflict_with_the_pallet_cell(ros_env_nodes):
     assert conflict.blocked_fraction == pytest.approx(1.0) and conflict.duration == 0
     assert "(7, 3)" in conflict.description
 
-    # the same blockage is not reported again: two more frames, and then at least as long as
-    # the first report took (twice, for slack) without a second one
+    # the same blockage is not reported as a new conflict: two more frames, and then at least
+    # as long as the first report took (twice, for slack) without another conflict id (the
+    # detector may re-report the persisting one under its id, see republish_every)
     for _ in range(2):
         call(tn, group, step, Trigger.Request())
     wait_for(tn, world("step 6", lambda w: w.step == 6), timeout=60, processes=procs)
-    assert_never(tn, predicate("a second conflict report", lambda: len(conflicts) > 1),
+    assert_never(tn, predicate("a conflict with another id",
+                               lambda: {c.conflict_id for c in conflicts}
+                               != {"mobile_1-conflict-1"}),
                  duration=max(2 * took, 2.0))
 
     # run-time scenario loading through the parameter, then a refused bad scenario
