@@ -125,9 +125,13 @@ class FaultInjector:
         with client.lock:
             requests = [m for t, m in client.requests
                         if t >= since and m.requester_id == self.bench.requester]
-            offers = [m for t, m in client.offers if t >= since and m.can_help]
+            mine = {m.request_id for m in requests}
+            # only answers to this trial's request: a late duplicate of an earlier trial's
+            # ack (a re-sent or relayed one) must not trigger the fault during the set-up
+            offers = [m for t, m in client.offers
+                      if t >= since and m.can_help and m.request_id in mine]
             commits = [a for t, a in client.acks
-                       if t >= since and a.result == HelpAck.COMMITTED]
+                       if t >= since and a.result == HelpAck.COMMITTED and a.request_id in mine]
         if self.fault == "helper_kill_before_commit" and offers:
             return offers[0].helper_id, None
         if self.fault == "helper_kill_after_commit" and commits:
