@@ -518,16 +518,10 @@ class RobotAgent:
             return self._drain()
         key = c.conflict_id or f"cell-{c.cell[0]}-{c.cell[1]}"
         if key in self._conflicts_seen:
+            # the detector re-reports while it persists; a robot that restarted has forgotten
+            # the id and asks (a known conflict whose round failed is not asked again here)
             self._conflicts_seen.move_to_end(key)
-            request = self.requests.get(self._conflicts_seen[key])
-            gave_up = request is not None and request.session.phase in (Phase.FAILED,
-                                                                        Phase.CANCELLED)
-            if not gave_up:
-                return self._drain()              # the detector re-reports while it persists
-            # still there after a round that found no helper: ask again (a new request)
-            self._log("conflict_persists", conflict_id=key,
-                      previous_request=self._conflicts_seen[key])
-            del self._conflicts_seen[key]
+            return self._drain()
         if sum(1 for r in self.requests.values() if r.session.active) >= MAX_OPEN_REQUESTS:
             self._log("ignored", what="too many open requests", conflict_id=key)
             return self._drain()

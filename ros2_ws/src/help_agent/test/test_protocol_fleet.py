@@ -81,8 +81,8 @@ def _ros_value(value) -> str:
 
 
 class Fleet:
-    def __init__(self, tmp: Path) -> None:
-        self.domain_id = 1 + os.getpid() % 100
+    def __init__(self, tmp: Path, domain_id: int) -> None:
+        self.domain_id = domain_id       # leased (warehouse_testing): no other test or fleet
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id),
                         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
                         WAREHOUSE_HELP_TEST_FAULTS="1")
@@ -156,8 +156,8 @@ class Fleet:
 
 
 @pytest.fixture(scope="module")
-def fleet(tmp_path_factory):
-    f = Fleet(tmp_path_factory.mktemp("help_fleet"))
+def fleet(tmp_path_factory, ros_domain):
+    f = Fleet(tmp_path_factory.mktemp("help_fleet"), ros_domain)
     try:
         f.obs.wait_for_robots(timeout=90)
         planner = f.obs.node.create_client(PlanPath, names.PLANNER_SERVICE)

@@ -41,9 +41,9 @@ def _wait_for_peers(client, robots) -> None:
 
 
 @pytest.fixture(scope="module")
-def client(tmp_path_factory):
+def client(tmp_path_factory, ros_domain):
     tmp = tmp_path_factory.mktemp("no_planner")
-    domain = 1 + (os.getpid() + 53) % 100
+    domain = ros_domain
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     procs = {}
     for robot, args in ROBOTS.items():
@@ -111,19 +111,25 @@ def node_context():
     import rclpy
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    from warehouse_testing.domains import allocate
+
+    lease = allocate()                 # a domain of its own: the node under test has no peers
     created = []
 
     def make(*params: str, test_faults: bool = False):
         from help_agent.robot_node import RobotNode
 
         args = ["robot_node", "--ros-args", "-r", "__ns:=/np_unit", *params]
-        rclpy.init(args=args, domain_id=1 + (os.getpid() + 71) % 100)
+        rclpy.init(args=args, domain_id=lease.domain_id)
         created.append(True)
         return RobotNode(test_faults=test_faults)
 
-    yield make
-    if created:
-        rclpy.try_shutdown()
+    try:
+        yield make
+    finally:
+        if created:
+            rclpy.try_shutdown()
+        lease.release()
 
 
 def test_malformed_messages_are_dropped_and_a_callback_failure_is_reported(node_context):

@@ -475,24 +475,17 @@ def test_progress_in_the_helper_state_pushes_the_deadline(bus):
     assert session.next_deadline() > deadline
 
 
-def test_a_reported_conflict_after_a_failed_round_is_asked_again():
-    """The detector re-reports a persisting conflict under its id: ignored while the request
-    lives, a new request once the round found no helper (FAILED)."""
+def test_a_re_reported_conflict_is_asked_once_and_again_after_a_restart():
+    """The detector re-reports a persisting conflict under its id: one request per robot
+    memory; a restarted robot (fresh agent) asks again."""
     def requests(bus):
         return [p.fields["request_id"] for s, p in bus.published
                 if p.kind == "request" and s == "mobile_1"]
 
-    live = Bus()
-    live.conflict()
-    live.conflict()                                 # re-report while the request lives
-    assert len(set(requests(live))) == 1 and not live.of("conflict_persists")
-
     bus = Bus()
-    bus.plan = lambda rid, call: (PlanOutcome("infeasible", "no room", [])
-                                  if call.help_spec else Bus.plan(bus, rid, call))
-    first = bus.conflict()
-    bus.advance(SESSION.bidding_window + 1.0)
-    assert bus.session().phase is Phase.FAILED
-    bus.conflict()                                  # still blocked: a new request
-    assert len(set(requests(bus))) == 2 and requests(bus)[0] == first
-    assert bus.of("conflict_persists", "mobile_1", previous_request=first)
+    bus.conflict()
+    bus.conflict()                                  # re-report while the request lives
+    assert len(set(requests(bus))) == 1
+    fresh = Bus()                                   # the same robot after a restart
+    fresh.conflict()
+    assert len(set(requests(fresh))) == 1
