@@ -14,7 +14,6 @@ import subprocess
 import sys
 import threading
 import time
-import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -38,11 +37,10 @@ fleet = _load_helper()
 
 
 @pytest.fixture(scope='module')
-def ros_env(request: pytest.FixtureRequest) -> dict[str, str]:
-    """Environment with a ROS_DOMAIN_ID unique to this test process and module."""
-    salt = zlib.crc32(request.module.__name__.encode())
+def ros_env(ros_domain: int) -> dict[str, str]:
+    """Environment on a leased ROS domain (the repository's ``ros_domain`` fixture)."""
     env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(1 + (os.getpid() * 31 + salt) % 100)
+    env['ROS_DOMAIN_ID'] = str(ros_domain)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PYTHONUNBUFFERED'] = '1'
     env.pop('ROS2_LITE_DEBUG', None)

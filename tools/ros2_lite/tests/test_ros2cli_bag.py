@@ -25,7 +25,9 @@ def recorded(start, ros2, tmp_path_factory) -> dict:
     assert recorder.wait_for(lambda _l: f"Subscribed to topic '{REQUESTS}'" in recorder.stderr,
                              20), recorder.stderr
     fleet.wait_for(lambda lines: sum('"published"' in x for x in lines) >= 5, 10)
-    time.sleep(3.0)
+    # record until the fleet has published 20 more messages (not for a fixed time)
+    base = sum('published' in r for r in fleet.records())
+    assert fleet.wait_for(lambda lines: sum('"published"' in x for x in lines) >= base + 20, 30)
     rc = recorder.stop(signal.SIGINT)
     fleet.stop(signal.SIGINT)
     published = [r['attempt'] for r in fleet.records() if 'published' in r]
@@ -101,7 +103,9 @@ def test_record_all_to_sqlite3_and_stop_with_sigterm(start, ros2, tmp_path) -> N
     recorder = start('bag', 'record', '-a', '-s', 'sqlite3', '-o', str(path))
     assert recorder.wait_for(lambda _l: f"Subscribed to topic '{REQUESTS}'" in recorder.stderr,
                              20), recorder.stderr
-    time.sleep(1.5)
+    # record until the fleet has published 15 more requests (not for a fixed time)
+    base = sum('published' in r for r in fleet.records())
+    assert fleet.wait_for(lambda lines: sum('"published"' in x for x in lines) >= base + 15, 30)
     assert recorder.stop(signal.SIGTERM) == 0, recorder.stderr
     fleet.stop()
     info = bag.read_info(path)
