@@ -392,29 +392,32 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
     keys = tmp_path / "keys"
     env = dict(ros_env(quiet_domain), **fleet_launch.security_env(fleet, keystore_dir=keys))
     group = ProcessGroup(tmp_path / "logs", env)
+    # the observer subscribes before the fleet starts: the protocol's events are volatile, and
+    # on a loaded machine the genuine round may commit before a late observer has matched
+    tn = TestNode(quiet_domain, "security_fleet_test")
+    events = EventLog(tn.node, ROBOTS)
+    node = tn.node
+    acks: list[HelpAck] = []
+    offers: list = []
+    requests: list[HelpRequest] = []
+    worlds: list[WorldState] = []
+    drops: dict[str, dict] = {}
+    from help_common.qos import PROTOCOL_QOS
+    from help_msgs.msg import HelpOffer
+
+    node.create_subscription(HelpAck, "/mobile_1/help/acks", acks.append, PROTOCOL_QOS)
+    node.create_subscription(HelpOffer, "/mobile_1/help/offers", offers.append, PROTOCOL_QOS)
+    node.create_subscription(HelpRequest, names.HELP_REQUESTS, requests.append,
+                             PROTOCOL_QOS)
+    node.create_subscription(WorldState, names.WORLD_STATE, worlds.append, WORLD_QOS)
+    node.create_subscription(
+        String, f"/forklift_1/{names.ROBOT_NODE_NAME}/auth_drops",
+        lambda m: drops.__setitem__("forklift_1", json.loads(m.data)), STATE_QOS)
     for spec in fleet_launch.processes(fleet, scenario_dir=str(tmp_path)):
         group.start(spec.name, list(spec.argv))
-    tn = TestNode(quiet_domain, "security_fleet_test")
     try:
         node = tn.node
         procs = list(group)
-        events = EventLog(node, ROBOTS)
-        acks: list[HelpAck] = []
-        offers: list = []
-        requests: list[HelpRequest] = []
-        worlds: list[WorldState] = []
-        drops: dict[str, dict] = {}
-        from help_common.qos import PROTOCOL_QOS
-        from help_msgs.msg import HelpOffer
-
-        node.create_subscription(HelpAck, "/mobile_1/help/acks", acks.append, PROTOCOL_QOS)
-        node.create_subscription(HelpOffer, "/mobile_1/help/offers", offers.append, PROTOCOL_QOS)
-        node.create_subscription(HelpRequest, names.HELP_REQUESTS, requests.append,
-                                 PROTOCOL_QOS)
-        node.create_subscription(WorldState, names.WORLD_STATE, worlds.append, WORLD_QOS)
-        node.create_subscription(
-            String, f"/forklift_1/{names.ROBOT_NODE_NAME}/auth_drops",
-            lambda m: drops.__setitem__("forklift_1", json.loads(m.data)), STATE_QOS)
         store = Keystore(keys)
         wait_for(tn, publishers("/mobile_1/state"), publishers("/forklift_1/state"),
                  subscribers(names.HELP_REQUESTS, 2), timeout=120, processes=procs)

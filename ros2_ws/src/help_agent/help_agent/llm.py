@@ -504,6 +504,7 @@ class ServiceLanguageModel:
                                         name=f"{client_id}-llm-client", daemon=True)
         self._thread.start()
         self._closed = False
+        self._waits: set[threading.Event] = set()   # callers blocked in generate()
 
     def register_prefix(self, prefix: str) -> None:
         """A fixed prompt part: prompts starting with it send it as their cacheable prefix."""
@@ -553,13 +554,19 @@ class ServiceLanguageModel:
             raise LanguageModelError(f"timeout: no time left for {self.service}")
         request.timeout = remaining
         done = threading.Event()
-        future = self._client.call_async(request)
-        future.add_done_callback(lambda _f: done.set())
-        # the node answers 'timeout' itself at the deadline; the margin covers transport
-        if not done.wait(remaining + 2.0):
-            self._client.remove_pending_request(future)
-            raise LanguageModelError(f"timeout: no answer from {self.service} in "
-                                     f"{self.timeout:.1f} s")
+        self._waits.add(done)
+        try:
+            future = self._client.call_async(request)
+            future.add_done_callback(lambda _f: done.set())
+            # the node answers 'timeout' itself at the deadline; the margin covers transport
+            if not done.wait(remaining + 2.0):
+                self._client.remove_pending_request(future)
+                raise LanguageModelError(f"timeout: no answer from {self.service} in "
+                                         f"{self.timeout:.1f} s")
+        finally:
+            self._waits.discard(done)
+        if self._closed:
+            raise LanguageModelError(f"{self.service}: the client was closed")
         response = future.result()
         if response is None:
             raise LanguageModelError(f"{self.service}: the call failed")
@@ -582,6 +589,8 @@ class ServiceLanguageModel:
         if self._closed:
             return
         self._closed = True
+        for waiting in list(self._waits):           # a blocked generate() returns at once
+            waiting.set()
         try:
             self._executor.shutdown(timeout_sec=1.0)
             self._node.destroy_node()

@@ -719,6 +719,14 @@ class RobotNode(Node):
         self._run(self.agent.shutdown(_mono()))
         self._offline = True
         self._pool.shutdown(wait=False, cancel_futures=True)
+        # a shared-model client spins its own context in a thread: stop it (and wake a
+        # reasoning call blocked on it) before the process exits, or the C++ side aborts
+        close = getattr(getattr(self.agent.reasoner, "model", None), "close", None)
+        if callable(close):
+            try:
+                close()
+            except Exception as exc:  # noqa: BLE001 - shutdown goes on
+                self.get_logger().warning(f"closing the language model failed: {exc}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -363,13 +363,20 @@ class FaultBench:
         record.max_committed = injector.max_committed
         record.recovery_seconds = self._recovery(injector, time.monotonic()
                                                  if record.cleared else None)
-        # the requester must not stay blocked: give it one bidding window to settle
-        deadline = time.monotonic() + self.bidding_window
-        while time.monotonic() < deadline:
+        # the requester must not stay blocked: the trial ends once the picker passed, but the
+        # helper reports COMPLETED only when its plan reaches the drop site, so the world keeps
+        # stepping (at most 60 steps or two bidding windows) until the requester is unblocked
+        deadline = time.monotonic() + 2 * self.bidding_window
+        for _ in range(60):
             state = self.client.states.get(self.requester)
             if state is not None and state.status != "blocked":
                 break
-            time.sleep(0.1)
+            if time.monotonic() > deadline:
+                break
+            try:
+                self.experiment._sim_step()
+            except Exception:  # noqa: BLE001 - a stalled simulator shows as blocked
+                time.sleep(0.1)
         state = self.client.states.get(self.requester)
         record.blocked_at_end = state is not None and state.status == "blocked"
         for timer in self._timers:
