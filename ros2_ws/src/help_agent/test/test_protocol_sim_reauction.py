@@ -31,7 +31,9 @@ pytestmark = pytest.mark.multiprocess
 PALLET = (7, 4)
 FLEET = {
     "planner": {"enabled": True},
-    "simulator": {"enabled": True, "parameters": {"step_period": 0.15},
+    # 0.6 s steps: forklift_1's help takes ~8 s of simulated motion, so the test stops it after
+    # COMMITTED and before it could finish even on a loaded machine (at 0.15 s it was 2 s)
+    "simulator": {"enabled": True, "parameters": {"step_period": 0.6},
                   "scenario": {"name": "reauction", "pallets": [
                       {"id": "blocker", "cell": list(PALLET)}]}},
     "per_robot_nodes": [],
