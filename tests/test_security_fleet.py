@@ -370,7 +370,7 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
     fleet_yaml = {
         "auth": "enforce",
         "planner": {"enabled": True},
-        "simulator": {"enabled": True, "parameters": {"step_period": 0.3},
+        "simulator": {"enabled": True, "parameters": {"step_period": 0.3, "autostart": False},
                       "scenario": {"name": "security", "pallets": [
                           {"id": "blocker", "cell": [7, 4]}]}},
         "per_robot_nodes": [{"module": "warehouse_sim.detector_node",
@@ -447,7 +447,20 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
             wait_for(tn, predicate(f"a reader of {topic}", lambda p=pub: p.get_subscription_count()
                                    > 0), timeout=60, processes=procs)
             pub.publish(msg)
-        # the genuine fleet: mobile_1 meets the pallet, asks, forklift_1 commits and clears
+        # the genuine fleet: mobile_1 meets the pallet, asks, forklift_1 commits and clears.
+        # The simulator starts paused and is resumed (signed, by the operator) once this
+        # observer is matched with every robot's event stream: events are volatile.
+        wait_for(tn, predicate("the observer matched with the robots' events", lambda: all(
+            sub.get_publisher_count() >= 1 for sub in events.subscriptions)),
+            timeout=120, processes=procs)
+        control = node.create_client(Control, names.SIM_CONTROL)
+        wait_for(tn, services(names.SIM_CONTROL), timeout=60, processes=procs)
+        resume = store.load_signer(auth.OPERATOR_ID).sign(
+            Control.Request(command=Control.Request.RESUME), names.SIM_CONTROL)
+        answer = control.call_async(resume)
+        wait_for(tn, predicate("the simulator resumed", answer.done), timeout=30,
+                 processes=procs)
+        assert answer.result().success, answer.result().message
         took = wait_for(tn, events.has("mobile_1", "committed", helper_id="forklift_1"),
                         timeout=180, processes=procs)
         wait_for(tn, events.has("mobile_1", "completed"), timeout=240, processes=procs)
