@@ -148,6 +148,22 @@ class Harness:
         pub.publish(msg)
 
 
+    def publish_until(self, msg_type, topic: str, msg, qos, condition) -> None:
+        """Publish ``msg`` once a second until ``condition`` holds (a best-effort reader, such
+        as the detector's world-state subscription, may miss a single copy)."""
+        pub = self.tn.node.create_publisher(msg_type, topic, qos)
+        deadline = time.monotonic() + 90.0
+        while time.monotonic() < deadline:
+            if pub.get_subscription_count() > 0:
+                pub.publish(msg)
+            try:
+                self.wait(condition, timeout=1.0)
+                return
+            except Exception:  # noqa: BLE001 - not yet: publish again
+                continue
+        self.wait(condition, timeout=1.0)
+
+
 def state(revision: int, cells: list[tuple[int, int]]) -> RobotState:
     return RobotState(robot_id="mobile_1", robot_type="mobile_picker",
                       capabilities="can navigate; cannot lift pallets", cell=GridCell(x=7, y=0),
@@ -248,11 +264,11 @@ def test_detector_ignores_forged_world_state_and_signs_its_conflict(secure_sim):
                       robots=[RobotState(robot_id="mobile_1", cell=GridCell(x=0, y=0))])
     h.wait(predicate("the detector's drop counters", lambda: "detector" in h.drops))
     before = h.count("detector", "unsigned")
-    h.publish_once(WorldState, names.WORLD_STATE, fake, WORLD_QOS)
-    h.wait(h.dropped("detector", "unsigned", before + 1))
+    h.publish_until(WorldState, names.WORLD_STATE, fake, WORLD_QOS,
+                    h.dropped("detector", "unsigned", before + 1))
     forged = h.robot.sign(WorldState(step=98, robots=list(fake.robots)), names.WORLD_STATE)
-    h.publish_once(WorldState, names.WORLD_STATE, forged, WORLD_QOS)
-    h.wait(h.dropped("detector", "wrong_signer", 1))
+    h.publish_until(WorldState, names.WORLD_STATE, forged, WORLD_QOS,
+                    h.dropped("detector", "wrong_signer", 1))
 
     # the genuine path: a signed plan into the pallet, signed steps, a signed conflict
     h.wait(publishers("/mobile_1/conflicts"), subscribers("/mobile_1/camera/image_raw"))

@@ -108,7 +108,7 @@ from help_common.qos import (
     EVENTS_QOS,
     PROTOCOL_QOS,
     STATE_QOS,
-    WORLD_READER_QOS,
+    WORLD_QOS,
 )
 from help_common.secure_io import (
     AuthContext,
@@ -235,7 +235,7 @@ class RobotNode(Node):
                                 PROTOCOL_QOS)
         self._make_subscription(Conflict, names.CONFLICTS, self._on_conflict, CONFLICT_QOS)
         self._make_subscription(WorldState, names.WORLD_STATE, self._on_world,
-                                WORLD_READER_QOS)
+                                WORLD_QOS)
         if test_faults:
             self._make_subscription(String, TEST_FAULTS_TOPIC, self._on_test_faults, 10)
         self._planner = self.create_client(PlanPath, self.values["planner_service"])

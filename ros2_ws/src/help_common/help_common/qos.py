@@ -7,12 +7,11 @@
   large fleet and several concurrent requests without dropping any.
 * Robot state: RELIABLE + TRANSIENT_LOCAL, depth 1. Late joiners (simulator, trial runner,
   ``ros2 topic echo``) must see the robot's current plan at once; only the latest matters.
-* World state: the simulator writes RELIABLE + TRANSIENT_LOCAL, depth 1 (``WORLD_QOS``), so a
-  tool or trial runner that starts late gets the current ground truth at once. Robots and
-  detectors read it BEST_EFFORT (``WORLD_READER_QOS``): a stream where only the newest sample
-  matters, and a reader that dies abruptly (SIGKILL) must never hold up the simulator's
-  reliable writer — seen in the fault benchmark: with reliable robot readers a killed robot left
-  the simulator blocked inside ``publish`` of the large world message.
+* World state: RELIABLE + TRANSIENT_LOCAL, depth 1, for the same reason (a robot or detector
+  that starts after the simulator gets the current ground truth at once). ``WORLD_READER_QOS``
+  (best effort) was tried for robots and detectors so that a SIGKILLed reader cannot hold up
+  the simulator (seen in the fault benchmark), but a best-effort reader missed single
+  messages in the tests; it is kept for readers that may die abruptly and is not used yet.
 * Conflicts: RELIABLE + VOLATILE, depth 10. The detector re-reports a persisting conflict under a
   stable id, so old reports are worthless to a late joiner.
 * Camera image and info: RELIABLE + VOLATILE, depth 2: the detector processes the newest frames;

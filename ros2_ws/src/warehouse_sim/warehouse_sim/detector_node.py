@@ -23,7 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from help_common import auth, names
 from help_common.convert import cell_from_msg, cell_to_msg, cells_from_msgs
 from help_common.node_main import spin_node
-from help_common.qos import CAMERA_QOS, CONFLICT_QOS, WORLD_READER_QOS
+from help_common.qos import CAMERA_QOS, CONFLICT_QOS, WORLD_QOS
 from help_common.secure_io import (
     auth_from_node,
     make_signed_publisher,
@@ -96,7 +96,7 @@ class DetectorNode(Node):
         self.conflict_pub = make_signed_publisher(self, Conflict, names.CONFLICTS, CONFLICT_QOS,
                                                   self.auth.signer)
         make_verified_subscription(self, WorldState, names.WORLD_STATE, self._on_world,
-                                   WORLD_READER_QOS, self.auth.verifier, mode=self.auth.mode,
+                                   WORLD_QOS, self.auth.verifier, mode=self.auth.mode,
                                    stats=self.auth.stats)
         self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_info,
                                  CAMERA_QOS)
