@@ -297,6 +297,30 @@ class LlamaCppModel:
                 llama_cpp.llama_sampler_free(sampler)
         return text, len(out), cut
 
+    def _greedy_locked(self, prompt: str, grammar: Any, max_tokens: int,
+                       stop: Sequence[str], should_stop: Any = lambda: False,
+                       ) -> tuple[str, int, int, int, bool]:
+        """:meth:`_greedy` on ``prompt`` with llama-cpp-python's context-window rules.
+
+        Caller holds the lock. Returns (text, prompt tokens, evaluated tokens, completion
+        tokens, cut by ``should_stop``).
+        """
+        tokens = self.tokenize_prompt(prompt)
+        n_ctx = self._llama.n_ctx()
+        if len(tokens) >= n_ctx:
+            raise LanguageModelError(
+                f"{self.name}: the prompt takes {len(tokens)} tokens, the context window "
+                f"{n_ctx}")
+        max_tokens = min(max_tokens, n_ctx - len(tokens))
+        common = self._common_prefix(tokens)
+        evaluated = max(len(tokens) - common, 1)
+        try:
+            text, n_out, cut = self._greedy(tokens, common, grammar, max_tokens, stop,
+                                            should_stop)
+        except (ValueError, RuntimeError) as exc:
+            raise LanguageModelError(f"{self.name}: generation failed: {exc}") from exc
+        return text, len(tokens), evaluated, n_out, cut
+
     # ---------------------------------------------------------------- llm_service.Engine
     # Used by llm_node's single worker thread (help_agent.llm_service): explicit prefix states,
     # so that prompts of different kinds and robots, interleaved, all start from a cached prefix.
@@ -356,11 +380,13 @@ class LlamaCppModel:
         with self._lock:
             return self._grammar(gbnf)
 
-    def complete(self, prompt: str, *, grammar: Any, max_tokens: int, stop: Sequence[str],
-                 temperature: float, seed: int | None, should_stop: Any) -> Any:
-        """One completion with a compiled grammar, cut as soon as ``should_stop()``."""
-        from help_agent.llm_service import Completion
+    def _sample_locked(self, prompt: str, grammar: Any, max_tokens: int, stop: Sequence[str],
+                       temperature: float, seed: int | None,
+                       should_stop: Any = lambda: False) -> tuple[dict, bool]:
+        """Sampled completion (temperature > 0) through llama-cpp-python; caller holds the lock.
 
+        Returns (llama-cpp-python's result, cut by ``should_stop``).
+        """
         llama_cpp = self._llama_cpp
         stopped = {"flag": False}
 
@@ -370,35 +396,39 @@ class LlamaCppModel:
                 return True
             return False
 
+        try:
+            result = self._llama.create_completion(
+                prompt, max_tokens=max_tokens, temperature=temperature, top_k=40, top_p=0.95,
+                min_p=0.05, repeat_penalty=1.0, stop=list(stop), seed=seed, grammar=grammar,
+                stopping_criteria=llama_cpp.StoppingCriteriaList([criterion]))
+        except ValueError as exc:  # e.g. "Requested tokens exceed context window"
+            raise LanguageModelError(f"{self.name}: {exc}") from exc
+        except RuntimeError as exc:  # llama.cpp grammar parse failures surface here
+            raise LanguageModelError(f"{self.name}: generation failed: {exc}") from exc
+        return result, stopped["flag"]
+
+    def complete(self, prompt: str, *, grammar: Any, max_tokens: int, stop: Sequence[str],
+                 temperature: float, seed: int | None, should_stop: Any) -> Any:
+        """One completion with a compiled grammar, cut as soon as ``should_stop()``."""
+        from help_agent.llm_service import Completion
+
         with self._lock:
-            tokens = self.tokenize_prompt(prompt)
-            common = self._common_prefix(tokens)
-            evaluated = max(len(tokens) - common, 1)
             if temperature <= 0.0:
-                try:
-                    text, n_out, cut = self._greedy(tokens, common, grammar, max_tokens, stop,
-                                                    should_stop)
-                except (ValueError, RuntimeError) as exc:
-                    raise LanguageModelError(f"{self.name}: generation failed: {exc}") from exc
-                return Completion(text=text, prompt_tokens=len(tokens),
+                text, n_prompt, evaluated, n_out, cut = self._greedy_locked(
+                    prompt, grammar, max_tokens, stop, should_stop)
+                return Completion(text=text, prompt_tokens=n_prompt,
                                   prompt_eval_tokens=evaluated, completion_tokens=n_out,
                                   stopped_by_deadline=cut)
-            try:
-                result = self._llama.create_completion(
-                    prompt, max_tokens=max_tokens, temperature=temperature, top_k=40,
-                    top_p=0.95, min_p=0.05, repeat_penalty=1.0, stop=list(stop), seed=seed,
-                    grammar=grammar,
-                    stopping_criteria=llama_cpp.StoppingCriteriaList([criterion]))
-            except ValueError as exc:
-                raise LanguageModelError(f"{self.name}: {exc}") from exc
-            except RuntimeError as exc:
-                raise LanguageModelError(f"{self.name}: generation failed: {exc}") from exc
+            tokens = self.tokenize_prompt(prompt)
+            evaluated = max(len(tokens) - self._common_prefix(tokens), 1)
+            result, cut = self._sample_locked(prompt, grammar, max_tokens, stop, temperature,
+                                              seed, should_stop)
         usage = result.get("usage", {})
         return Completion(text=result["choices"][0]["text"],
                           prompt_tokens=int(usage.get("prompt_tokens", len(tokens))),
                           prompt_eval_tokens=evaluated,
                           completion_tokens=int(usage.get("completion_tokens", 0)),
-                          stopped_by_deadline=stopped["flag"])
+                          stopped_by_deadline=cut)
 
     def generate(
         self,
@@ -418,23 +448,15 @@ class LlamaCppModel:
         with self._lock:
             compiled = self._grammar(grammar) if grammar is not None else None
             start = time.perf_counter()
-            try:
-                result = self._llama.create_completion(
-                    prompt,
-                    max_tokens=max_tokens,
-                    temperature=temperature,
-                    top_k=40,
-                    top_p=0.95,
-                    min_p=0.05,
-                    repeat_penalty=1.0,
-                    stop=list(stop),
-                    seed=seed,
-                    grammar=compiled,
-                )
-            except ValueError as exc:  # e.g. "Requested tokens exceed context window"
-                raise LanguageModelError(f"{self.name}: {exc}") from exc
-            except RuntimeError as exc:  # llama.cpp grammar parse failures surface here
-                raise LanguageModelError(f"{self.name}: generation failed: {exc}") from exc
+            if temperature <= 0.0:
+                # the best-tokens-first grammar check: same answer as masking the vocabulary
+                text, n_prompt, _evaluated, n_out, _cut = self._greedy_locked(
+                    prompt, compiled, max_tokens, stop)
+                result = {"choices": [{"text": text}],
+                          "usage": {"prompt_tokens": n_prompt, "completion_tokens": n_out}}
+            else:
+                result, _cut = self._sample_locked(prompt, compiled, max_tokens, stop,
+                                                   temperature, seed)
             seconds = time.perf_counter() - start
         text = result["choices"][0]["text"]
         usage = result.get("usage", {})

@@ -56,6 +56,19 @@ def test_greedy_generation_is_deterministic_and_reuses_the_prefix(model):
     assert model._llama.n_tokens >= first.prompt_tokens
 
 
+@pytest.mark.parametrize("prompt", [PROMPT, "Natural language: never go to house\nLTL:"])
+def test_greedy_fast_path_equals_masking_the_whole_vocabulary(model, prompt):
+    """generate() at temperature 0 checks the best tokens against the grammar first; it must
+    answer exactly what llama-cpp-python's grammar sampler (whole vocabulary masked) does."""
+    grammar = nl2tl.answer_gbnf(GRAMMAR)
+    fast = model.generate(prompt, grammar=grammar, max_tokens=32, stop=["\n"])
+    with model._lock:
+        reference, _cut = model._sample_locked(prompt, model._grammar(grammar), 32, ["\n"],
+                                               0.0, 0)
+    assert fast.text == reference["choices"][0]["text"]
+    assert fast.completion_tokens == reference["usage"]["completion_tokens"]
+
+
 def test_grammar_acceptance_uses_llama_cpp_engine(model):
     assert model.grammar_accepts(GRAMMAR, "F(go_to_house) U pick_apple")
     assert model.grammar_accepts(GRAMMAR, "G(~pick_apple) -> F(go_to_house)")
