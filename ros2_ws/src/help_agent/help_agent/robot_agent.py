@@ -286,6 +286,7 @@ class RobotAgent:
         self._pallets: list[Cell] = []
         self._help_done: tuple[str, int] | None = None
         self._plan_token = 0
+        self._replanned_revision = -1   # own plan revision a refused-plan re-plan was made for
         self.crashing = False
         self.plan_revision = 0
         self._reset_state()
@@ -471,6 +472,7 @@ class RobotAgent:
         self._now = now
         self._pallets = [tuple(c) for c in pallets]
         world = {}
+        refused = False
         for r in robots:
             world[r.robot_id] = r
             if r.robot_id == self.robot_id:
@@ -478,12 +480,23 @@ class RobotAgent:
                 self.carrying = bool(r.carrying)
                 if int(r.plan_revision) == self.plan_revision:
                     self.plan_step = int(r.plan_step)
+                else:
+                    # the simulator runs another plan and ours starts where we are not (we
+                    # were restarted at our launch cell, or moved on while it was planned):
+                    # it will refuse ours, so plan again from where we stand
+                    refused = self.plan[0] != self.cell
             else:
                 self._note_progress(r.robot_id, (int(r.plan_revision), int(r.plan_step)), now)
         for rid in [k for k in self._progress if k not in world and k not in self._watched]:
             del self._progress[rid]
         self._world = world
         self._check_help_done()
+        if (refused and self._replanned_revision != self.plan_revision
+                and not self.helper.busy and self._blocking_request() is None):
+            self._replanned_revision = self.plan_revision
+            self._log("plan_refused", revision=self.plan_revision, plan_start=list(self.plan[0]),
+                      cell=list(self.cell))
+            self._plan_own("plan refused by the simulator")
         return self._drain()
 
     def on_planner(self, token: int, outcome: PlanOutcome | None, error: str,

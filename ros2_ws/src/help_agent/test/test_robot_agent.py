@@ -489,3 +489,34 @@ def test_a_re_reported_conflict_is_asked_once_and_again_after_a_restart():
     fresh = Bus()                                   # the same robot after a restart
     fresh.conflict()
     assert len(set(requests(fresh))) == 1
+
+
+def test_restarted_robot_replans_from_where_the_simulator_has_it():
+    """A restarted robot plans from its launch cell; the simulator, which has it elsewhere and
+    runs another revision, refuses that plan: the robot plans again from the world's cell,
+    once per refused revision."""
+    bus = Bus()
+    picker = bus.agents["mobile_1"]
+    assert picker.plan[0] == (7, 3)
+    elsewhere = (7, 1)
+    refused_revision = picker.plan_revision
+    world = [PeerState("mobile_1", elsewhere, (elsewhere,), 0, refused_revision + 40, False)]
+    effects = picker.on_world(world, [], bus.now)
+    calls = [e for e in effects if isinstance(e, CallPlanner)]
+    assert len(calls) == 1 and tuple(calls[0].start) == elsewhere
+    assert [e.kind for e in effects if isinstance(e, Log)].count("plan_refused") == 1
+    assert not [e for e in picker.on_world(world, [], bus.now) if isinstance(e, CallPlanner)]
+    bus.run("mobile_1", picker.on_planner(calls[0].token, bus.plan("mobile_1", calls[0]), "",
+                                          bus.now))
+    assert picker.plan[0] == elsewhere and picker.plan_revision > refused_revision
+
+
+def test_plan_the_simulator_runs_is_not_replanned():
+    bus = Bus()
+    picker = bus.agents["mobile_1"]
+    here = picker.plan[0]
+    world = [PeerState("mobile_1", here, tuple(picker.plan), 0, picker.plan_revision, False)]
+    assert not [e for e in picker.on_world(world, [], bus.now) if isinstance(e, CallPlanner)]
+    # an older revision in the world whose robot stands where our plan starts: in flight
+    world = [PeerState("mobile_1", here, (here,), 0, picker.plan_revision - 1, False)]
+    assert not [e for e in picker.on_world(world, [], bus.now) if isinstance(e, CallPlanner)]

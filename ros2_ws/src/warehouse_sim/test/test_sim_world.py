@@ -65,7 +65,7 @@ def test_same_revision_is_ignored_new_revision_restarts(world):
     assert world.set_plan("m", [(7, 2), (7, 1)], 2)
     world.step()
     assert world.robots["m"].cell == (7, 1) and world.robots["m"].plan_step == 1
-    assert not world.set_plan("m", [(7, 1), (7, 2)], 1)       # stale revision
+    assert world.set_plan("m", [(7, 1), (7, 2)], 1)           # a restarted process
 
 
 def test_pallet_blocks_robot_until_removed(world):
@@ -119,6 +119,57 @@ def test_swap_and_same_target_conflicts(world):
     other.step()
     assert other.robots["a"].cell == (6, 1)            # smaller id first
     assert other.robots["b"].cell == (7, 1) and other.robots["b"].status == "waiting"
+
+
+def test_halted_robot_stays_put_and_is_offline(world):
+    world.add_robot("m", (7, 0))
+    world.set_plan("m", column(7, 0, 5), 1)
+    world.step()
+    assert world.halt("m")
+    for _ in range(3):
+        world.step()
+    robot = world.robots["m"]
+    assert robot.cell == (7, 1) and robot.status == "offline"
+    assert not world.halt("m")                                # halting twice changes nothing
+
+
+def test_halted_robot_resumes_the_plan_it_names(world):
+    world.add_robot("m", (7, 0))
+    world.set_plan("m", column(7, 0, 4), 3)
+    world.step()
+    world.halt("m")
+    world.step()
+    assert world.set_plan("m", column(7, 0, 4), 3)            # it was only slow: resume
+    robot = world.robots["m"]
+    assert robot.plan_step == 1 and robot.status == "executing"
+    world.step()
+    assert robot.cell == (7, 2)
+    assert not world.set_plan("m", column(7, 0, 4), 3)        # and the usual rule again
+
+
+def test_restarted_robot_is_adopted_with_a_lower_revision(world):
+    world.add_robot("f", (5, 0), "forklift")
+    world.add_pallet((7, 0), "p")
+    world.set_plan("f", [(5, 0), (6, 0), (7, 0), (7, 1)], 9, pick_steps=[2])
+    world.step()
+    world.halt("f")
+    for _ in range(4):
+        world.step()
+    assert world.pallet_at((7, 0)) is not None                # the dead plan did not pick it
+    assert world.set_plan("f", [(6, 0), (5, 0)], 1)           # a new process counts from 1
+    world.step()
+    assert world.robots["f"].cell == (5, 0) and world.robots["f"].halted is None
+
+
+def test_halt_keeps_what_the_robot_carries(world):
+    world.add_robot("f", (5, 0), "forklift")
+    world.add_pallet((6, 0), "p")
+    world.set_plan("f", [(5, 0), (6, 0), (6, 1), (7, 1)], 1, pick_steps=[1])
+    world.step()
+    world.step()
+    world.halt("f")
+    world.step()
+    assert world.robots["f"].carrying == "p" and world.pallets["p"].cell == (6, 1)
 
 
 def test_forklift_picks_carries_and_places(world):

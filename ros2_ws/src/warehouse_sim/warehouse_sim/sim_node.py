@@ -14,7 +14,9 @@ Subscribes
   /<robot>/state (help_msgs/RobotState, reliable, transient local): a new plan_revision makes
       the robot restart that plan from index 0. Robots are the scenario's, the ``robots``
       parameter's and (``discover_robots``) any publisher of a RobotState topic /<name>/state;
-      an unknown robot is added at the cell of its first state message.
+      an unknown robot is added at the cell of its first state message. A robot silent for
+      ``robot_timeout`` s whose state publisher left the graph is halted where it stands
+      (status ``offline``) until it is heard again: a dead robot's plan does not run on.
 Services
   ~/reset (std_srvs/Trigger): back to step 0 of the loaded scenario.
   ~/step (std_srvs/Trigger): advance exactly one step (the way to drive it with autostart false).
@@ -37,6 +39,7 @@ every mode.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -94,6 +97,8 @@ class SimNode(Node):
         self.declare_parameter("robots", Parameter.Type.STRING_ARRAY, _STRING_ARRAY)
         self.declare_parameter("camera_robots", Parameter.Type.STRING_ARRAY, _STRING_ARRAY)
         self.declare_parameter("discover_robots", True)
+        # a robot node silent for this long (wall seconds) is halted where it stands; 0: never
+        self.declare_parameter("robot_timeout", 5.0)
         self.declare_parameter("publish_camera", True)
         self.declare_parameter("camera_every", 1)
         self.declare_parameter("camera_noise", 0.0)
@@ -115,6 +120,7 @@ class SimNode(Node):
         self._spawn: dict[str, RobotState] = {}     # robots added from their state messages
         self._rejected: set[tuple[str, int]] = set()
         self._last_world = time.monotonic()
+        self._heard: dict[str, float] = {}          # robot -> when its state last arrived
 
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS)
         self.world_pub = make_signed_publisher(self, WorldState, names.WORLD_STATE, WORLD_QOS,
@@ -143,6 +149,7 @@ class SimNode(Node):
         self._timer = self.create_timer(self.step_period, self._on_timer)
         self._paused = not self._p("autostart")
         self._discovery_timer = self.create_timer(1.0, self._discover)
+        self._liveness_timer = self.create_timer(1.0, self._check_liveness)
         self._publish_all()
         self.get_logger().info(
             f"map {self.sim.world.map_name or gridmap_path}, scenario '{self.sim.scenario.name}', "
@@ -188,6 +195,11 @@ class SimNode(Node):
             error = self._load_scenario(text, path)
             if error:
                 return SetParametersResult(successful=False, reason=error)
+        if "robot_timeout" in by_name:
+            timeout = by_name["robot_timeout"]
+            if not isinstance(timeout, float | int) or not math.isfinite(timeout) or timeout < 0:
+                return SetParametersResult(successful=False,
+                                           reason="robot_timeout must be a float >= 0")
         if "step_period" in by_name:
             period = float(by_name["step_period"])
             if period <= 0:
@@ -298,6 +310,7 @@ class SimNode(Node):
                 f"state on /{robot_id}/state names robot_id '{msg.robot_id}'; using '{robot_id}'",
                 throttle_duration_sec=10.0)
         with self._lock:
+            self._heard[robot_id] = time.monotonic()
             world = self.sim.world
             changed = False
             if robot_id not in world.robots:
@@ -336,7 +349,43 @@ class SimNode(Node):
         if not self._paused:
             self._advance()
 
+    def _silent_robots(self) -> list[str]:
+        """Robots heard once, then silent for ``robot_timeout`` s with their state publisher
+        gone from the graph (or silent five times as long: a hung process keeps its
+        publisher). A slow but live robot keeps its publisher and is not halted."""
+        timeout = float(self._p("robot_timeout"))
+        if timeout <= 0:
+            return []
+        now = time.monotonic()
+        silent = []
+        for rid, heard in self._heard.items():
+            quiet = now - heard
+            if quiet <= timeout or rid not in self.sim.world.robots:
+                continue
+            gone = self.count_publishers(names.robot_topic(rid, names.STATE)) == 0
+            if gone or quiet > 5 * timeout:
+                silent.append(rid)
+        return silent
+
+    def _halt_silent(self) -> bool:
+        """Halt the plans of robots that went silent (their last plan must not run on)."""
+        halted = False
+        with self._lock:
+            for robot_id in self._silent_robots():
+                if self.sim.world.robots[robot_id].halted is None:
+                    self.sim.world.halt(robot_id)
+                    halted = True
+                    self.get_logger().warning(
+                        f"{robot_id}: no state for {self._p('robot_timeout')} s; halted where "
+                        "it stands until it is heard again")
+        return halted
+
+    def _check_liveness(self) -> None:
+        if self._halt_silent():
+            self._publish_world()
+
     def _advance(self) -> int:
+        self._halt_silent()
         with self._lock:
             events = self.sim.step()
         for event in events:

@@ -40,6 +40,7 @@ STATUS_IDLE = RobotStatus.IDLE.value
 STATUS_EXECUTING = RobotStatus.EXECUTING.value
 STATUS_BLOCKED = RobotStatus.BLOCKED.value
 STATUS_WAITING = RobotStatus.WAITING.value
+STATUS_OFFLINE = RobotStatus.OFFLINE.value
 
 
 class GridMapLike(Protocol):
@@ -98,6 +99,8 @@ class Robot:
     last_move: Cell | None = None
     actions_pending: bool = False
     adopted_revision: int | None = None   # None until a plan was adopted
+    #: (revision, plan, plan_step, picks, places) of the plan a halt interrupted, else None
+    halted: tuple[int, list[Cell], int, frozenset[int], frozenset[int]] | None = None
 
     def next_target(self) -> Cell | None:
         """Cell the robot tries to enter on the next step, or None when its plan is done."""
@@ -274,15 +277,22 @@ class World:
     ) -> bool:
         """Adopt ``plan`` if ``revision`` is new; returns True when it was adopted.
 
-        A revision not newer than the adopted one is ignored (robot nodes re-publish their
-        state), so the sim does not restart a plan it is executing. ``plan[0]`` must be the
-        robot's current cell, every cell must be free of racks, and consecutive cells must be
-        equal or 4-neighbours.
+        The adopted revision re-published is ignored (robot nodes re-publish their state), so
+        the sim does not restart a plan it is executing; a newer one restarts the robot on its
+        plan, and so does an older one, which only a restarted robot process sends.
+        ``plan[0]`` must be the robot's current cell, every cell must be free of racks, and
+        consecutive cells must be equal or 4-neighbours.
         """
         robot = self.robot(robot_id)
-        if robot.adopted_revision is not None and revision <= robot.adopted_revision:
-            return False
         cells = [as_cell(c, f"plan cell {i} of {robot_id}") for i, c in enumerate(plan)]
+        if robot.halted is not None:
+            if self._resume(robot, revision, cells):
+                return True
+        elif robot.adopted_revision is not None:
+            if revision == robot.adopted_revision:
+                return False                  # the robot re-published the plan it runs
+            # a lower revision comes only from a new process of the robot (a live one counts
+            # up, and DDS keeps one writer's order): a restarted robot counts from 1 again
         if not cells:
             cells = [robot.cell]
         if cells[0] != robot.cell:
@@ -311,6 +321,7 @@ class World:
             )
         if picks and not robot.can_lift:
             raise WorldError(f"plan revision {revision} of {robot_id}: it cannot lift pallets")
+        robot.halted = None
         robot.plan = cells
         robot.plan_step = 0
         robot.plan_revision = revision
@@ -319,6 +330,43 @@ class World:
         robot.place_steps = places
         robot.actions_pending = True
         robot.status = STATUS_EXECUTING if len(cells) > 1 else STATUS_IDLE
+        return True
+
+    def halt(self, robot_id: str) -> bool:
+        """Stop executing ``robot_id``'s plan: it went silent (crashed, killed, cut off).
+
+        A dead robot's last plan must not go on moving it (it would carry a pallet away that a
+        re-auctioned helper is coming for). It stays where it is, an obstacle with status
+        ``offline``; what it carries stays on it. Its next state resumes the interrupted plan
+        if that is the plan it names (it was only slow), and otherwise starts the plan it names
+        whatever its revision (a restarted robot counts revisions from 1 again). Returns True
+        if the robot was moving or had a plan left, i.e. the halt changed something.
+        """
+        robot = self.robot(robot_id)
+        if robot.halted is not None:
+            return False
+        robot.halted = (robot.plan_revision, list(robot.plan), robot.plan_step,
+                        robot.pick_steps, robot.place_steps)
+        changed = robot.next_target() is not None or robot.actions_pending
+        robot.plan = [robot.cell]
+        robot.plan_step = 0
+        robot.pick_steps = frozenset()
+        robot.place_steps = frozenset()
+        robot.actions_pending = False
+        robot.status = STATUS_OFFLINE
+        return changed
+
+    def _resume(self, robot: Robot, revision: int, cells: list[Cell]) -> bool:
+        """Give a halted robot back the plan it was halted in, if that is what it names."""
+        assert robot.halted is not None
+        old_revision, plan, plan_step, picks, places = robot.halted
+        if revision != old_revision or cells != plan:
+            return False
+        robot.halted = None
+        robot.plan, robot.plan_step = plan, plan_step
+        robot.pick_steps, robot.place_steps = picks, places
+        robot.plan_revision = robot.adopted_revision = revision
+        robot.status = STATUS_EXECUTING if robot.next_target() is not None else STATUS_IDLE
         return True
 
     # ----------------------------------------------------------------- stepping
@@ -357,7 +405,7 @@ class World:
         for robot in self._ordered():
             target = robot.next_target()
             if target is None:
-                robot.status = STATUS_IDLE
+                robot.status = STATUS_OFFLINE if robot.halted is not None else STATUS_IDLE
                 continue
             if target != robot.cell:
                 pallet = self.pallet_at(target)
