@@ -20,6 +20,7 @@ import shlex
 import shutil
 import signal
 import subprocess
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -169,22 +170,38 @@ def test_run_readme_command(command: Command, env: dict[str, str]) -> None:
 
 
 def _smoke(words: list[str] | tuple[str, ...], env: dict[str, str], deactivate: bool = False,
-           alive_s: float = 4.0) -> None:
-    """Start a node, require it alive after ``alive_s`` s, stop it with SIGINT."""
+           ready_s: float = 60.0) -> None:
+    """Start a node, wait (at most ``ready_s`` s) until it logs that it is up, require it
+    still alive then, and stop it with SIGINT."""
     proc = subprocess.Popen(_shell(words, env, deactivate), cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
+    lines: list[str] = []
+    up = threading.Event()
+
+    def read() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            if "[INFO]" in line:              # rclpy is up and the node logged its start
+                up.set()
+        up.set()                              # end of output: the process exited
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
     try:
-        time.sleep(alive_s)
+        up.wait(ready_s)
         early = proc.poll()
         if early is None:
             os.killpg(proc.pid, signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
+        proc.wait(timeout=20)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+    reader.join(timeout=10)
+    out = "".join(lines)
     assert early is None, f"{shlex.join(words)} exited early ({early}):\n{out[-3000:]}"
+    assert "[INFO]" in out, f"{shlex.join(words)} logged nothing in {ready_s} s:\n{out[-3000:]}"
     assert not re.search(r"ModuleNotFoundError|ImportError", out), out[-3000:]
 
 

@@ -100,8 +100,9 @@ def test_pub_times_at_a_rate(ros2, fleet) -> None:
     result = ros2('topic', 'pub', '-r', '10', '-t', '3', '/robot1/conflicts',
                   'help_msgs/Conflict', '{conflict_id: burst}')
     assert result.returncode == 0, result.stderr
+    # the publisher has exited after its three messages: nothing more can arrive
+    assert result.stdout.count('publishing #') == 3, result.stdout
     assert fleet.wait_for(lambda lines: sum('"burst"' in x for x in lines) >= 3, 10)
-    time.sleep(0.3)
     assert sum(r.get('conflict_id') == 'burst' for r in fleet.records()) == 3
 
 

@@ -50,25 +50,6 @@ FLEET = {
 ROBOTS = ("mobile_1", "forklift_1", "forklift_2")
 
 
-def start_simulation(client: FleetClient, robots: tuple[str, ...]) -> None:
-    """Unpause the simulator once the observer hears every robot's events and the forklifts'
-    inboxes to the picker exist: the protocol is volatile, so an observer that matched late
-    would miss a round that runs on its own (the simulator starts paused for this)."""
-    from std_srvs.srv import SetBool
-
-    pause = client.node.create_client(SetBool, names.SIM_PAUSE)
-    node = client.node
-
-    def heard() -> bool:
-        return pause.service_is_ready() and all(
-            node.count_publishers(names.robot_topic(r, names.EVENTS)) >= 1
-            and node.count_publishers(names.robot_topic(r, names.STATE)) >= 1 for r in robots
-        ) and node.count_publishers(names.robot_topic("mobile_1", names.ACKS)) >= 1
-
-    client.wait_for(heard, 120, "the fleet's publishers and the simulator's pause service")
-    client.call(pause, SetBool.Request(data=False), timeout=20)
-
-
 def test_helper_that_leaves_after_commit_is_replaced_and_the_pallet_cleared(
         ros_env, ros_domain, tmp_path):
     spec = fleet_launch.fleet_from_dict(FLEET, "reauction-test")
@@ -88,7 +69,7 @@ def test_helper_that_leaves_after_commit_is_replaced_and_the_pallet_cleared(
         wait_for(client.node, nodes(*(f"/{r}/{names.ROBOT_NODE_NAME}" for r in ROBOTS)),
                  services(names.PLANNER_SERVICE), timeout=120, processes=list(group),
                  check=client.check)
-        start_simulation(client, ROBOTS)
+        client.start_simulation("mobile_1")
 
         request = client.request_of("mobile_1", timeout=180)
         rid = request.request_id

@@ -203,6 +203,28 @@ class FleetClient:
 
         self.wait_for(listening, timeout, "every robot on /help/requests")
 
+    def start_simulation(self, requester: str, timeout: float = 120.0) -> None:
+        """Unpause a simulator that runs on its own, once this client hears every robot's
+        events and state and the helpers' inbox to ``requester`` exists.
+
+        The protocol topics are volatile: an observer matched after a round has begun would
+        miss it. Fleets whose simulator steps by itself start it paused for this.
+        """
+        from std_srvs.srv import SetBool
+
+        pause = self.node.create_client(SetBool, names.SIM_PAUSE)
+        node = self.node
+
+        def heard() -> bool:
+            return pause.service_is_ready() and all(
+                node.count_publishers(names.robot_topic(r, names.EVENTS)) >= 1
+                and node.count_publishers(names.robot_topic(r, names.STATE)) >= 1
+                for r in self.robots
+            ) and node.count_publishers(names.robot_topic(requester, names.ACKS)) >= 1
+
+        self.wait_for(heard, timeout, "the fleet's publishers and the simulator's pause service")
+        self.call(pause, SetBool.Request(data=False), timeout=20)
+
     def call(self, client, request, timeout: float = 20.0):
         """A service call from the caller's thread (the node spins in the background)."""
         if not client.wait_for_service(timeout_sec=timeout):
