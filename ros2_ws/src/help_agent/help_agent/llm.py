@@ -261,15 +261,17 @@ class LlamaCppModel:
                     break
                 logits = np.ctypeslib.as_array(llama_cpp.llama_get_logits_ith(ctx, -1),
                                                shape=(n_vocab,))
-                k = self.GREEDY_CANDIDATES
-                best = np.argpartition(-logits, k)[:k]
-                best = best[np.argsort(-logits[best], kind="stable")]
-                token = None
-                if sampler is None:
-                    token = int(best[0])
-                else:
+                # the best token first (np.argmax: one pass, the lowest id among ties, as the
+                # stable sort below); partitioning 262k logits costs more than a decode step's
+                # share, so it is done only when the grammar refuses the best token
+                token = int(np.argmax(logits))
+                if sampler is not None and not allowed(token):
+                    refused, token = token, None
+                    k = self.GREEDY_CANDIDATES
+                    best = np.argpartition(-logits, k)[:k]
+                    best = best[np.argsort(-logits[best], kind="stable")]
                     for candidate in best:
-                        if allowed(int(candidate)):
+                        if int(candidate) != refused and allowed(int(candidate)):
                             token = int(candidate)
                             break
                     if token is None:                  # mask the whole vocabulary

@@ -250,10 +250,16 @@ class OfferedHelp:
     path: list[Cell]
 
 
+#: Seconds the world must show a blocking request's conflict cell clear (no pallet there, the
+#: committed helper not carrying it) before the requester closes the request itself.
+CLEARED_GRACE = 5.0
+
+
 @dataclass
 class _Request:
     session: RequesterSession
     fields: dict
+    clear_since: float | None = None     # when the world first showed x_c clear, else None
 
 
 class RobotAgent:
@@ -491,12 +497,21 @@ class RobotAgent:
             del self._progress[rid]
         self._world = world
         self._check_help_done()
-        if (refused and self._replanned_revision != self.plan_revision
-                and not self.helper.busy and self._blocking_request() is None):
-            self._replanned_revision = self.plan_revision
-            self._log("plan_refused", revision=self.plan_revision, plan_start=list(self.plan[0]),
-                      cell=list(self.cell))
-            self._plan_own("plan refused by the simulator")
+        self._check_conflicts_cleared(now)
+        if refused and self._replanned_revision != self.plan_revision:
+            if self.helper.committed is not None:
+                # the help plan was made from a cell the robot had already left (its halt
+                # raced the simulator): plan the same help again from where it stands
+                self._replanned_revision = self.plan_revision
+                self._log("plan_refused", revision=self.plan_revision,
+                          plan_start=list(self.plan[0]), cell=list(self.cell),
+                          request_id=self.helper.committed)
+                self._replan_committed_help(self.helper.committed)
+            elif not self.helper.busy and self._blocking_request() is None:
+                self._replanned_revision = self.plan_revision
+                self._log("plan_refused", revision=self.plan_revision,
+                          plan_start=list(self.plan[0]), cell=list(self.cell))
+                self._plan_own("plan refused by the simulator")
         return self._drain()
 
     def on_planner(self, token: int, outcome: PlanOutcome | None, error: str,
@@ -630,6 +645,37 @@ class RobotAgent:
                                    else RobotStatus.IDLE)
                     self._state()
                     self._plan_own("help completed", only_if_still=True)
+
+    def _check_conflicts_cleared(self, now: float) -> None:
+        """Close a blocking request whose conflict cell the world shows clear for a while.
+
+        After a fault the pallet may leave x_c without the help this request awarded (a dead
+        helper's plan moved it, a person did): waiting for a COMPLETED that cannot come would
+        block the requester for good. A committed helper carrying the pallet is the help
+        itself, and it reports COMPLETED at its drop site; the grace covers that report.
+        """
+        for req in list(self.requests.values()):
+            session = req.session
+            if not session.blocking:
+                continue
+            cell = session.conflict_cell
+            winner = self._world.get(session.winner) if session.winner else None
+            clear = cell not in self._pallets and not (winner is not None and winner.carrying)
+            if not clear:
+                req.clear_since = None
+                continue
+            if req.clear_since is None:
+                req.clear_since = now
+            if now - req.clear_since < CLEARED_GRACE:
+                continue
+            self._log("conflict_cleared", request_id=session.request_id, cell=list(cell),
+                      winner=session.winner or "")
+            self._apply(req, session.cancel(f"the conflict cell {cell} is clear"))
+            if self.current_request == session.request_id:
+                self.current_request = ""
+            self.status = RobotStatus.EXECUTING if len(self.plan) > 1 else RobotStatus.IDLE
+            self._state()
+            self._plan_own("conflict cleared")
 
     def _blocking_request(self) -> RequesterSession | None:
         return next((r.session for r in self.requests.values() if r.session.blocking), None)
@@ -855,18 +901,59 @@ class RobotAgent:
         self._plan(self.cell, planning.planner_spec(self.cfg.tasks), payload.help_stl,
                    planning.site_regions(payload.site), f"re-plan for {request_id}", then)
 
-    def _commit_help(self, payload: OfferedHelp, path: list[Cell]) -> None:
+    def _replan_committed_help(self, request_id: str) -> None:
+        """Re-plan a committed help task from the world's cell; FAILED if that is impossible.
+
+        The commitment stands (the requester already counts on it), so no second COMMITTED
+        is sent; a help task that cannot be planned from here any more is reported FAILED,
+        which makes the requester re-auction.
+        """
+        payload = self.helper.payload(request_id)
+        if not isinstance(payload, OfferedHelp):
+            self._fail_help(request_id, "the committed offer was forgotten")
+            return
+        start = self.cell
+
+        def then(outcome: PlanOutcome | None, error: str) -> None:
+            if self.helper.committed != request_id:
+                return                                # completed or released meanwhile
+            if outcome is None or outcome.status != "optimal":
+                why = error or f"re-plan {outcome.status}: {outcome.message}"
+                self._fail_help(request_id, why)
+                return
+            if self.cell != start:
+                self._log("help_replan_stale", request_id=request_id, start=list(start),
+                          cell=list(self.cell))
+            self._adopt_help_path(payload, outcome.path)
+
+        self._plan(start, planning.planner_spec(self.cfg.tasks), payload.help_stl,
+                   planning.site_regions(payload.site), f"re-plan for {request_id}", then)
+
+    def _fail_help(self, request_id: str, why: str) -> None:
+        self._log("help_failed", request_id=request_id, reason=why)
+        self._help_done = None
+        self.current_request = ""
+        self._send_ack(self.helper.fail(why, self._now))
+        self.status = RobotStatus.IDLE
+        self._plan_own("help failed")
+
+    def _adopt_help_path(self, payload: OfferedHelp, path: list[Cell]) -> None:
+        """Adopt ``path`` as the plan of the help ``payload`` describes (carry steps, the step
+        at which the help is done)."""
         own = planning.task_spec(self.cfg.tasks)
         joint = f"({payload.help_stl}) & ({own})" if own else payload.help_stl
         regions = dict(self.grid.regions)
         regions.update(planning.site_regions(payload.site))
         picks, places = planning.carry_steps(path, joint, regions)
         done = planning.help_done_step(path, payload.site)
-        reply = self.helper.commit(payload.request_id)
         self.current_request = payload.request_id
         self._help_done = (payload.request_id, done) if done is not None else None
         self._adopt(path, status=RobotStatus.HELPING, picks=picks, places=places,
                     why=f"help {payload.request_id}")
+
+    def _commit_help(self, payload: OfferedHelp, path: list[Cell]) -> None:
+        reply = self.helper.commit(payload.request_id)
+        self._adopt_help_path(payload, path)
         self._send_ack(reply)
 
     def _send_ack(self, reply: HelperReply, resent: bool = False) -> None:

@@ -9,6 +9,7 @@ from help_agent import planning
 from help_agent.protocol import Phase, SessionConfig
 from help_agent.reasoning import make_reasoner
 from help_agent.robot_agent import (
+    CLEARED_GRACE,
     MAX_CONFLICTS,
     MAX_FINISHED_SESSIONS,
     MAX_OPEN_REQUESTS,
@@ -167,8 +168,10 @@ class Bus:
         self.dead.add(rid)
         self.peers()
 
-    def world(self, steps: dict[str, int] | None = None, carrying: tuple[str, ...] = ()) -> None:
-        """Publish a world state: every robot at its plan step (``steps``), else where it is."""
+    def world(self, steps: dict[str, int] | None = None, carrying: tuple[str, ...] = (),
+              pallets: tuple = (X_C,)) -> None:
+        """Publish a world state: every robot at its plan step (``steps``), else where it is;
+        the pallet at x_c unless ``pallets`` says otherwise."""
         robots = []
         for rid, a in self.agents.items():
             if rid in self.dead:
@@ -177,7 +180,7 @@ class Bus:
             robots.append(PeerState(rid, a.plan[step], tuple(a.plan), step, a.plan_revision,
                                     rid in carrying))
         for rid in [r for r in self.agents if r not in self.dead]:
-            self.run(rid, self.agents[rid].on_world(robots, [], self.now))
+            self.run(rid, self.agents[rid].on_world(robots, list(pallets), self.now))
 
     def conflict(self, rid: str = "mobile_1", cid: str = "c1", cell=X_C) -> str:
         self.run(rid, self.agents[rid].on_conflict(
@@ -520,3 +523,92 @@ def test_plan_the_simulator_runs_is_not_replanned():
     # an older revision in the world whose robot stands where our plan starts: in flight
     world = [PeerState("mobile_1", here, (here,), 0, picker.plan_revision - 1, False)]
     assert not [e for e in picker.on_world(world, [], bus.now) if isinstance(e, CallPlanner)]
+
+
+def test_conflict_cell_clear_without_the_help_closes_the_request_after_the_grace(bus):
+    """A dead helper's plan (or a person) moved the pallet: the requester must not wait for a
+    COMPLETED that cannot come. It cancels the award and goes on."""
+    rid = bus.conflict()
+    picker = bus.agents["mobile_1"]
+    assert bus.session().phase is Phase.COMMITTED
+    bus.world(pallets=((2, 0),))                           # the pallet lies elsewhere
+    bus.advance(CLEARED_GRACE - 1.0)
+    bus.world(pallets=((2, 0),))
+    assert bus.session().blocking and not bus.of("conflict_cleared")
+    bus.advance(1.5)
+    bus.world(pallets=((2, 0),))
+    assert bus.of("conflict_cleared", "mobile_1", request_id=rid)
+    assert bus.session().phase is Phase.CANCELLED
+    assert bus.confs(Decision.CANCEL, "forklift_1")        # the helper is freed
+    assert picker.status != "blocked" and picker.current_request == ""
+    assert not bus.agents["forklift_1"].helper.busy
+
+
+def test_pallet_carried_by_the_committed_helper_is_the_help_not_a_clear_cell(bus):
+    bus.conflict()
+    for _ in range(3):
+        bus.world({"forklift_1": 1}, carrying=("forklift_1",), pallets=())
+        bus.advance(CLEARED_GRACE)
+    assert not bus.of("conflict_cleared")
+    assert bus.session().phase is Phase.COMMITTED
+
+
+def test_a_clear_cell_that_fills_again_restarts_the_grace(bus):
+    bus.conflict()
+    bus.world(pallets=())
+    bus.advance(CLEARED_GRACE - 1.0)
+    bus.world()                                            # the pallet is back at x_c
+    bus.advance(2.0)
+    bus.world(pallets=())
+    assert not bus.of("conflict_cleared") and bus.session().blocking
+
+
+def _world_with(bus, rid: str, cell, revision_offset: int = 40):
+    """Every robot as its plan has it, except ``rid``: the simulator has it at ``cell`` on
+    another plan revision (its last plan was refused)."""
+    robots = []
+    for other, a in bus.agents.items():
+        if other == rid:
+            robots.append(PeerState(rid, cell, (cell,), 0, a.plan_revision + revision_offset,
+                                    False))
+        else:
+            robots.append(PeerState(other, a.plan[0], tuple(a.plan), 0, a.plan_revision, False))
+    return robots
+
+
+def test_a_refused_help_plan_is_planned_again_from_the_world_cell(bus):
+    """The helper halted at a cell it had already left (the halt raced the simulator), so the
+    simulator refuses its help plan: it plans the same help again from where it stands,
+    keeps the commitment (no second COMMITTED), once per refused revision."""
+    rid = bus.conflict()
+    f1 = bus.agents["forklift_1"]
+    assert f1.helper.committed == rid
+    moved_to = (f1.plan[0][0], f1.plan[0][1] + 1)
+    committed = len(bus.acks(AckResult.COMMITTED, "forklift_1"))
+    world = _world_with(bus, "forklift_1", moved_to)
+    effects = f1.on_world(world, [X_C], bus.now)
+    calls = [e for e in effects if isinstance(e, CallPlanner)]
+    assert len(calls) == 1 and tuple(calls[0].start) == moved_to and calls[0].help_spec
+    assert not [e for e in f1.on_world(world, [X_C], bus.now) if isinstance(e, CallPlanner)]
+    bus.run("forklift_1", f1.on_planner(calls[0].token, bus.plan("forklift_1", calls[0]), "",
+                                        bus.now))
+    assert f1.plan[0] == moved_to and f1.status == "helping" and f1.helper.committed == rid
+    assert len(bus.acks(AckResult.COMMITTED, "forklift_1")) == committed
+    # the new help plan completes the help as the first would have
+    bus.world({"forklift_1": len(f1.plan) - 1})
+    assert bus.of("help_completed", "forklift_1", request_id=rid)
+
+
+def test_a_help_plan_that_cannot_be_made_again_fails_the_commitment(bus):
+    rid = bus.conflict()
+    f1 = bus.agents["forklift_1"]
+    moved_to = (f1.plan[0][0], f1.plan[0][1] + 1)
+    effects = f1.on_world(_world_with(bus, "forklift_1", moved_to), [X_C], bus.now)
+    call = next(e for e in effects if isinstance(e, CallPlanner))
+    bus.run("forklift_1", f1.on_planner(call.token, PlanOutcome("infeasible", "no path", [], 0),
+                                        "", bus.now))
+    assert bus.of("help_failed", "forklift_1", request_id=rid)
+    assert bus.acks(AckResult.FAILED, "forklift_1")
+    assert not f1.helper.busy
+    # the requester re-auctions to the other forklift
+    assert bus.session().winner == "forklift_2"

@@ -98,7 +98,7 @@ class SimNode(Node):
         self.declare_parameter("camera_robots", Parameter.Type.STRING_ARRAY, _STRING_ARRAY)
         self.declare_parameter("discover_robots", True)
         # a robot node silent for this long (wall seconds) is halted where it stands; 0: never
-        self.declare_parameter("robot_timeout", 5.0)
+        self.declare_parameter("robot_timeout", 2.0)
         self.declare_parameter("publish_camera", True)
         self.declare_parameter("camera_every", 1)
         self.declare_parameter("camera_noise", 0.0)

@@ -188,7 +188,14 @@ class FaultBench:
         self.out_dir = out_dir
         self.experiment = tr.Experiment(out_dir, n_forklifts=forklifts,
                                         bidding_window=bidding_window, horizon=horizon,
-                                        record_bags=False, domain_id=domain_id)
+                                        record_bags=False, domain_id=domain_id,
+                                        # one award wait covers a re-auction; after a
+                                        # requester restart the bench drives on itself
+                                        award_timeout=3 * bidding_window + 15.0,
+                                        # steps at a robot's pace, not as fast as the
+                                        # service answers: a killed robot's plan must not
+                                        # finish before the simulator can tell it died
+                                        step_pause=0.1)
         self.client = self.experiment.client
         self.requester = tr.REQUESTER
         self.bidding_window = bidding_window
@@ -236,8 +243,12 @@ class FaultBench:
         proc = subprocess.Popen(spec.argv, stdout=log, stderr=subprocess.STDOUT, env=env,
                                 start_new_session=True)
         self.experiment.processes.running[index] = (spec, proc)
-        # a respawned robot starts from its launch parameters: give it the trial set-up again
-        params = self._trial_params.get(name)
+        # a respawned robot starts from its launch parameters: give it the trial set-up
+        # again, from where it stands (the simulator's ground truth)
+        params = dict(self._trial_params.get(name) or {})
+        robot = self.experiment.world_robot(name)
+        if params and robot is not None:
+            params["start_cell"] = [int(robot.cell.x), int(robot.cell.y)]
         if params:
             deadline = time.monotonic() + 90       # a robot starts slowly on a loaded machine
             while time.monotonic() < deadline:
@@ -344,39 +355,30 @@ class FaultBench:
         injector = FaultInjector(self, fault, rng)
         started = time.monotonic()
         injector.start()
+        cleared_at = None
         try:
-            trial = self.experiment.run_trial(spec, ["optimal"])
-            record.cleared = bool(trial.get("cleared"))
-        except Exception as exc:  # noqa: BLE001 - a failed trial is a result, not a crash
-            if fault == "requester_kill_restart" and injector.injected_at is not None:
-                # the runner waited for the award of the killed picker's request; the
-                # respawned picker asks anew once the detector re-reports the pallet
-                record.cleared, error = self._finish_after_restart(spec)
-                record.error = error
-            else:
+            try:
+                trial = self.experiment.run_trial(spec, ["optimal"])
+                record.cleared = bool(trial.get("cleared"))
+            except Exception as exc:  # noqa: BLE001 - a failed trial is a result, not a crash
                 record.error = f"{type(exc).__name__}: {exc}"
+            if record.cleared:
+                cleared_at = time.monotonic()
+            # Drive on until the conflict is cleared and the picker no longer blocked: after a
+            # fault the award the runner waited for may be void (a killed winner, a restarted
+            # picker asking anew), and the helper reports COMPLETED only at its drop site.
+            done, why = self._drive_until_settled(spec)
+            if done and not record.cleared:
+                record.cleared, record.error, cleared_at = True, "", time.monotonic()
+            elif not done and not record.error:
+                record.error = why
         finally:
             injector.stop()
             self.stop_relay()
         record.injected = injector.injected_at is not None
         record.target = injector.record_target
         record.max_committed = injector.max_committed
-        record.recovery_seconds = self._recovery(injector, time.monotonic()
-                                                 if record.cleared else None)
-        # the requester must not stay blocked: the trial ends once the picker passed, but the
-        # helper reports COMPLETED only when its plan reaches the drop site, so the world keeps
-        # stepping (at most 60 steps or two bidding windows) until the requester is unblocked
-        deadline = time.monotonic() + 2 * self.bidding_window
-        for _ in range(60):
-            state = self.client.states.get(self.requester)
-            if state is not None and state.status != "blocked":
-                break
-            if time.monotonic() > deadline:
-                break
-            try:
-                self.experiment._sim_step()
-            except Exception:  # noqa: BLE001 - a stalled simulator shows as blocked
-                time.sleep(0.1)
+        record.recovery_seconds = self._recovery(injector, cleared_at)
         state = self.client.states.get(self.requester)
         record.blocked_at_end = state is not None and state.status == "blocked"
         for timer in self._timers:
@@ -388,21 +390,33 @@ class FaultBench:
         record.seconds = round(time.monotonic() - started, 2)
         return record
 
-    def _finish_after_restart(self, spec) -> tuple[bool, str]:
-        """Step the simulator until the pallet is off the help site and the picker reached its
-        goal (cleared), for at most ``max_steps`` steps."""
+    def _drive_until_settled(self, spec) -> tuple[bool, str]:
+        """Step the simulator, paced so that auctions run in wall time, until the pallet is off
+        the help site, the picker is at its goal and not blocked; at most ``max_steps`` steps
+        and a wall-clock budget of a few bidding windows beyond them."""
         exp = self.experiment
         goal = tuple(spec.requester.regions[f"{self.requester}_goal"][0])
+        deadline = time.monotonic() + 4 * self.bidding_window + 0.25 * exp.max_steps
+        steps = 0
         try:
-            for _ in range(exp.max_steps):
-                exp._sim_step()
-                picker = exp._world_robot(self.requester)
-                moved = exp._pallet_cell("blocker") not in (None, tuple(spec.help_site))
-                if moved and picker is not None and (picker.cell.x, picker.cell.y) == goal:
+            while True:
+                picker = exp.world_robot(self.requester)
+                moved = exp.pallet_cell("blocker") not in (None, tuple(spec.help_site))
+                at_goal = picker is not None and (picker.cell.x, picker.cell.y) == goal
+                state = self.client.states.get(self.requester)
+                blocked = state is not None and state.status == "blocked"
+                if moved and at_goal and not blocked:
                     return True, ""
+                if steps >= exp.max_steps or time.monotonic() > deadline:
+                    where = "at its goal" if at_goal else "not at its goal"
+                    return False, (f"not settled after {steps} more steps: pallet "
+                                   f"{'moved' if moved else 'in place'}, picker {where}"
+                                   f"{', blocked' if blocked else ''}")
+                exp.step_simulation()
+                steps += 1
+                time.sleep(0.1)
         except Exception as exc:  # noqa: BLE001 - a failed trial is a result
             return False, f"{type(exc).__name__}: {exc}"
-        return False, f"not cleared within {exp.max_steps} steps after the restart"
 
     def _recovery(self, injector: FaultInjector, cleared_at: float | None) -> float | None:
         """Fault -> the first COMMITTED of a surviving helper after it, or -> the conflict

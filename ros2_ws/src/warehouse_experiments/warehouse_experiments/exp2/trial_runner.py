@@ -164,7 +164,7 @@ class Experiment:
     def __init__(self, out_dir: Path, *, n_forklifts: int = 6, llm_backend: str = "template",
                  bidding_window: float = 5.0, horizon: int = 50, max_steps: int = 120,
                  record_bags: bool = True, domain_id: int | None = None,
-                 step_pause: float = 0.01) -> None:
+                 step_pause: float = 0.01, award_timeout: float | None = None) -> None:
         self.out_dir = out_dir = out_dir.resolve()   # the nodes run in other directories
         self.grid = GridMap.load(default_map_path())
         self.n_forklifts = n_forklifts
@@ -176,6 +176,9 @@ class Experiment:
         # (twice the robots' per-call deadline, $HELP_LLM_TIMEOUT, at least 120 s)
         self.llm_slack = 0.0 if llm_backend == "template" else max(
             120.0, 2.0 * float(os.environ.get("HELP_LLM_TIMEOUT", "60") or 60))
+        #: how long a trial waits for its request's award (a COMMITTED ack or no offer)
+        self.award_timeout = (award_timeout if award_timeout is not None
+                              else 90.0 + 2 * self.llm_slack)
         self.domain_id = domain_id if domain_id is not None else int(
             os.environ.get("ROS_DOMAIN_ID", "0"))
         (out_dir / "maps").mkdir(parents=True, exist_ok=True)
@@ -270,7 +273,8 @@ class Experiment:
         if not response.success:
             raise TrialError(f"the simulator refused the scenario: {response.message}")
 
-    def _sim_step(self) -> int:
+    def step_simulation(self) -> int:
+        """Advance the simulator by one step (signed ~/control); returns the new step."""
         from help_msgs.srv import Control
 
         response = self._sim_control(Control.Request.STEP)
@@ -280,13 +284,15 @@ class Experiment:
             time.sleep(self.step_pause)
         return int(response.message.split()[-1]) if response.message else 0
 
-    def _world_robot(self, robot_id: str):
+    def world_robot(self, robot_id: str):
+        """``robot_id`` in the latest /world/state (help_msgs/RobotState), or None."""
         world = self.world
         if world is None:
             return None
         return next((r for r in world.robots if r.robot_id == robot_id), None)
 
-    def _pallet_cell(self, pallet_id: str) -> tuple[int, int] | None:
+    def pallet_cell(self, pallet_id: str) -> tuple[int, int] | None:
+        """Cell of ``pallet_id`` in the latest /world/state, or None if it is not there."""
         world = self.world
         if world is None or pallet_id not in world.pallet_ids:
             return None
@@ -384,7 +390,7 @@ class Experiment:
         # blocked in front of the pallet meanwhile.
         request = None
         for _ in range(5):
-            self._sim_step()
+            self.step_simulation()
             try:
                 request = self.client.request_of(REQUESTER, timeout=6.0 + self.llm_slack)
                 break
@@ -403,8 +409,7 @@ class Experiment:
                       and e.get("event") == "no_feasible_offer"]
             return failed[0] if failed else None
 
-        outcome = self.client.wait_for(decided, 90.0 + 2 * self.llm_slack,
-                                       f"the award of {rid}")
+        outcome = self.client.wait_for(decided, self.award_timeout, f"the award of {rid}")
         decided_at = time.monotonic()
         winner = outcome.helper_id if isinstance(outcome, HelpAck) else None
         offers = [offer_record(m, i) for i, m in enumerate(
@@ -413,7 +418,7 @@ class Experiment:
         trace = self._execute(spec, winner, offers) if winner is not None else None
         steps = trace["steps"][-1]["step"] if trace and trace["steps"] else 0
         cleared = bool(trace and trace["cleared"])
-        picker = self._world_robot(REQUESTER)
+        picker = self.world_robot(REQUESTER)
         outcomes = exp2.evaluate_strategies([offer_from_record(r) for r in offers], spec.help_site,
                                             self.grid, strategies)
         record = {
@@ -430,7 +435,7 @@ class Experiment:
             "strategies": {s: vars(o) for s, o in outcomes.items()},
             "rules": {k: c.as_dict() for k, c in strategies_of(offers, spec, self.grid).items()},
             "cleared": cleared,
-            "pallet_cell": self._pallet_cell("blocker"),
+            "pallet_cell": self.pallet_cell("blocker"),
             "requester_cell": [picker.cell.x, picker.cell.y] if picker else None,
             "execution_steps": steps,
             "execution_trace": trace,
@@ -457,7 +462,7 @@ class Experiment:
         drop = tuple(offer["help_regions"]["drop_site"][0])
 
         def adopted():
-            robot = self._world_robot(winner)
+            robot = self.world_robot(winner)
             if robot is None or int(robot.plan_step) != 0:
                 return None
             cells = cells_from_msgs(robot.plan)
@@ -465,8 +470,8 @@ class Experiment:
 
         world = self.client.wait_for(adopted, 20.0, f"the simulator adopting {winner}'s plan")
         adopted_step = int(world.step)
-        helper = self._world_robot(winner)
-        picker = self._world_robot(REQUESTER)
+        helper = self.world_robot(winner)
+        picker = self.world_robot(REQUESTER)
         trace: dict[str, Any] = {
             "adopted_step": adopted_step,
             "helper_start": [helper.cell.x, helper.cell.y],
@@ -475,11 +480,11 @@ class Experiment:
         }
         goal = tuple(spec.requester.regions[f"{REQUESTER}_goal"][0])
         for _ in range(self.max_steps):
-            step = self._sim_step()
+            step = self.step_simulation()
             world = self._world_after(step)
-            helper = self._world_robot(winner)
-            picker = self._world_robot(REQUESTER)
-            pallet = self._pallet_cell("blocker")
+            helper = self.world_robot(winner)
+            picker = self.world_robot(REQUESTER)
+            pallet = self.pallet_cell("blocker")
             on_drop = pallet == drop and not helper.carrying
             trace["steps"].append({
                 "step": int(world.step) - adopted_step,
