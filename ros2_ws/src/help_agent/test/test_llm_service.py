@@ -137,15 +137,20 @@ def test_interleaved_clients_are_served_round_robin(engine, service):
     assert stats["latency_s"]["n"] == 6
 
 
-def test_a_request_whose_deadline_passes_in_the_queue_is_answered_timeout(engine, service):
-    engine.gate.clear()
-    blocker = service.submit(req("a", timeout=10.0))
-    assert engine.started.wait(5)
-    late = service.submit(req("b", timeout=0.2))
-    assert late.wait(0.05) is None                        # still waiting behind the blocker
-    time.sleep(0.3)                                       # its deadline passes meanwhile
-    engine.gate.set()
-    blocked, timed_out = wait_all([blocker, late])
+def test_a_request_whose_deadline_passes_in_the_queue_is_answered_timeout(engine):
+    now = [1000.0]                                        # a clock the test moves itself
+    service = LlmService(engine, min_prefix_tokens=8, clock=lambda: now[0])
+    try:
+        engine.gate.clear()
+        blocker = service.submit(req("a", timeout=10.0))
+        assert engine.started.wait(5)
+        late = service.submit(req("b", timeout=0.2))
+        assert late.wait(0.05) is None                    # still waiting behind the blocker
+        now[0] += 0.3                                     # its deadline passes meanwhile
+        engine.gate.set()
+        blocked, timed_out = wait_all([blocker, late])
+    finally:
+        service.close()
     assert blocked.status == llm_service.OK
     assert timed_out.status == llm_service.TIMEOUT and "queue" in timed_out.error
     assert engine.served == ["a"]                         # nothing was evaluated for b

@@ -252,3 +252,26 @@ def test_a_failed_atomic_write_leaves_neither_a_partial_file_nor_a_temporary(tmp
     with pytest.raises(OSError, match="No space"):
         write_atomic(target, "{}")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_llm_components_reads_a_run_folder_and_a_committed_jsonl_gz(tmp_path):
+    """The LLM component table compares with the committed template records directly."""
+    import gzip
+    import json
+
+    from warehouse_experiments.exp2.llm_components import load_trials
+
+    records = [{"seed": 3, "trial": "a"}, {"seed": 1, "trial": "b"},
+               {"seed": 2, "trial": "c", "error": "TrialError: no award"}]
+    folder = tmp_path / "run"
+    folder.mkdir()
+    for r in records:
+        (folder / f"trial_{r['seed']:04d}.json").write_text(json.dumps(r))
+    packed = tmp_path / "ros_h80.jsonl.gz"
+    with gzip.open(packed, "wt") as f:
+        f.write("".join(json.dumps(r) + "\n" for r in records))
+    for source in (folder, packed):
+        trials = load_trials(source)
+        assert sorted(trials) == [1, 3]          # the failed trial is not a complete record
+        assert trials[3]["trial"] == "a"
+    assert load_trials(tmp_path / "missing.jsonl.gz") == {}

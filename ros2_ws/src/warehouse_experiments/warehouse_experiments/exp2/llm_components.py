@@ -33,17 +33,16 @@ from typing import Any
 from help_agent import reasoning
 
 
-def load_trials(folder: Path) -> dict[int, dict]:
-    """Complete trial records (no ``error``) by seed."""
-    out = {}
-    for path in sorted(folder.glob("trial_*.json")):
-        try:
-            record = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue
-        if "error" not in record and "seed" in record:
-            out[int(record["seed"])] = record
-    return out
+def load_trials(source: Path) -> dict[int, dict]:
+    """Complete trial records (no ``error``) by seed, from a run folder's ``trial_*.json`` or
+    a committed ``<setup>.jsonl.gz`` (``summarize.load_records``)."""
+    from warehouse_experiments.exp2.summarize import load_records
+
+    try:
+        records = load_records(source)
+    except (OSError, ValueError, KeyError):
+        return {}
+    return {int(r["seed"]): r for r in records if "error" not in r and "seed" in r}
 
 
 def trial_events(folder: Path, trial: str) -> list[dict]:
@@ -258,7 +257,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="llm_components", description=__doc__.split("\n")[0])
     ap.add_argument("--llm", type=Path, required=True, help="Experiment-2 run with the LLM")
     ap.add_argument("--template", type=Path, default=None,
-                    help="template run on the same seeds (for the strategy comparison)")
+                    help="template run on the same seeds (for the strategy comparison): a "
+                         "run folder or a committed .jsonl.gz")
     ap.add_argument("--out", type=Path, default=None, help="write components.{json,md} here")
     args = ap.parse_args(argv)
     llm_trials = load_trials(args.llm)
