@@ -198,6 +198,10 @@ class FaultBench:
                                         step_pause=0.1)
         self.client = self.experiment.client
         self.requester = tr.REQUESTER
+        # a restarted requester asks anew (a new request id): the runner's wait for the award
+        # of its old request ends as soon as it is back, and the bench drives the trial on
+        self._requester_back = threading.Event()
+        self.experiment.abandon_award = self._requester_back.is_set
         self.bidding_window = bidding_window
         self._trial_params: dict[str, dict[str, Any]] = {}
         self._relay_on = False
@@ -253,10 +257,14 @@ class FaultBench:
             deadline = time.monotonic() + 90       # a robot starts slowly on a loaded machine
             while time.monotonic() < deadline:
                 try:
-                    self.client.set_params(name, **params)
+                    # short calls: until discovery drops the killed process, a call can go to
+                    # its dead service and is never answered
+                    self.client.set_params(name, call_timeout=3.0, **params)
                     break
                 except (TimeoutError, RuntimeError):
                     time.sleep(0.5)
+        if name == self.requester:
+            self._requester_back.set()
 
     def crashed(self) -> list[str]:
         return [spec.name for spec, proc in self.experiment.processes.running
@@ -352,6 +360,7 @@ class FaultBench:
                                            "capabilities": r.capabilities,
                                            "robot_type": r.robot_type}
                               for r in [spec.requester, *spec.helpers]}
+        self._requester_back.clear()
         injector = FaultInjector(self, fault, rng)
         started = time.monotonic()
         injector.start()

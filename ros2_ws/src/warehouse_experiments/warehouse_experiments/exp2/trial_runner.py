@@ -41,7 +41,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -179,6 +179,9 @@ class Experiment:
         #: how long a trial waits for its request's award (a COMMITTED ack or no offer)
         self.award_timeout = (award_timeout if award_timeout is not None
                               else 90.0 + 2 * self.llm_slack)
+        #: when set and true, the award wait ends at once (TrialError): the fault benchmark
+        #: sets it once a killed requester is back, whose old request no award can answer
+        self.abandon_award: Callable[[], bool] | None = None
         self.domain_id = domain_id if domain_id is not None else int(
             os.environ.get("ROS_DOMAIN_ID", "0"))
         (out_dir / "maps").mkdir(parents=True, exist_ok=True)
@@ -400,6 +403,8 @@ class Experiment:
             raise TrialError(f"{REQUESTER} sent no help request after 5 camera frames")
         rid = request.request_id
 
+        abandoned = object()
+
         def decided():
             committed = [a for _, a in self.client.acks if a.request_id == rid
                          and a.result == HelpAck.COMMITTED]
@@ -407,9 +412,13 @@ class Experiment:
                 return committed[0]
             failed = [e for e in self.client.events if e.get("robot") == REQUESTER
                       and e.get("event") == "no_feasible_offer"]
-            return failed[0] if failed else None
+            if failed:
+                return failed[0]
+            return abandoned if self.abandon_award is not None and self.abandon_award() else None
 
         outcome = self.client.wait_for(decided, self.award_timeout, f"the award of {rid}")
+        if outcome is abandoned:
+            raise TrialError(f"the award wait for {rid} was abandoned")
         decided_at = time.monotonic()
         winner = outcome.helper_id if isinstance(outcome, HelpAck) else None
         offers = [offer_record(m, i) for i, m in enumerate(

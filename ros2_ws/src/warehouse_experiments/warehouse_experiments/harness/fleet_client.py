@@ -241,8 +241,9 @@ class FleetClient:
 
     # ------------------------------------------------------------------ driving
 
-    def set_params(self, robot: str, **values: Any) -> None:
-        """set_parameters on one robot; raises ValueError with the robot's reason if refused."""
+    def set_params(self, robot: str, *, call_timeout: float = 20.0, **values: Any) -> None:
+        """set_parameters on one robot; raises ValueError with the robot's reason if refused,
+        TimeoutError if no answer came within ``call_timeout`` s."""
         request = SetParameters.Request()
         for key, value in values.items():
             if key in _STRING_ARRAYS:
@@ -250,7 +251,7 @@ class FleetClient:
             else:
                 param = Parameter(key, value=value)
             request.parameters.append(param.to_parameter_msg())
-        result = self.call(self._param_clients[robot], request)
+        result = self.call(self._param_clients[robot], request, timeout=call_timeout)
         refused = [r.reason for r in result.results if not r.successful]
         if refused:
             raise ValueError(f"{robot} refused {sorted(values)}: {'; '.join(refused)}")
