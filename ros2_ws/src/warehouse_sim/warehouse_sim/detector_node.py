@@ -2,10 +2,11 @@
 
 Start it in the robot's namespace (``--ros-args -r __ns:=/mobile_1``). It subscribes to
 ``camera/image_raw`` and ``camera/camera_info`` (relative, best effort, latest frame only) and to
-/world/state for the robot's own cell, plan and plan step (the pose at the frame's stamp when it
-has one). The backend (``backend``: ``opencv`` default, or ``vlm`` with ``model_dir``) looks at
-each frame; :class:`~warehouse_sim.conflict_tracker.ConflictTracker` turns detections into one
-Conflict per blockage, published on ``conflicts`` (relative, reliable, depth 10).
+/world/state for the robot's own cell, plan and plan step (the pose with the frame's stamp;
+a frame without one is skipped). The backend (``backend``: ``opencv`` default, or ``vlm`` with
+``model_dir``) looks at each frame; :class:`~warehouse_sim.conflict_tracker.ConflictTracker`
+turns detections into one Conflict per blockage, published on ``conflicts`` (relative,
+reliable, depth 10).
 
 Authentication (``auth_mode``/``keystore``, see help_common.secure_io): the detector signs its
 conflicts as ``<robot>.detector`` and takes /world/state only from the simulator's key.
@@ -175,14 +176,18 @@ class DetectorNode(Node):
                 self.get_logger().error(f"frame skipped: {exc}", throttle_duration_sec=5.0)
 
     def _pose_for(self, msg: Image) -> Pose | None:
-        """The pose at the frame's step; the newest one if that step's state never arrives."""
+        """The pose at the frame's step (same stamp), or None if that step's state does not
+        arrive in time.
+
+        Never another step's pose: the world-state reader keeps only the newest message, so a
+        burst of steps can skip a step's pose, and a frame seen from one cell but placed at the
+        next reports the blockage a cell too far. The newest frame always has its pose (the
+        simulator publishes a step's world state before its frames).
+        """
         key = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         with self._pose_arrived:
             self._pose_arrived.wait_for(lambda: key in self._poses or self._stop, _POSE_WAIT)
-            pose = self._poses.get(key)
-            if pose is None and self._poses:
-                pose = next(reversed(self._poses.values()))
-        return pose
+            return self._poses.get(key)
 
     def _process(self, msg: Image) -> None:
         if msg.encoding not in ("bgr8", "rgb8"):
@@ -191,7 +196,7 @@ class DetectorNode(Node):
             return
         pose = self._pose_for(msg)
         if pose is None:
-            self.get_logger().info("no pose of the robot on /world/state yet",
+            self.get_logger().info("frame skipped: no /world/state of the robot at its stamp",
                                    throttle_duration_sec=10.0)
             return
         row = np.frombuffer(bytes(msg.data), dtype=np.uint8)
