@@ -15,7 +15,6 @@ conflicts as ``<robot>.detector`` and takes /world/state only from the simulator
 from __future__ import annotations
 
 import threading
-from collections import OrderedDict
 
 import numpy as np
 from rclpy.node import Node
@@ -34,17 +33,15 @@ from help_msgs.msg import Conflict, WorldState
 from warehouse_sim.camera import CameraGeometry
 from warehouse_sim.conflict_tracker import ConflictTracker
 from warehouse_sim.detector import ConflictReport, OpenCVDetector
+from warehouse_sim.pose_history import Pose, PoseHistory
 from warehouse_sim.world import Cell, heading_from_plan
 
 _POSE_HISTORY = 64
 _POSE_WAIT = 0.5      # seconds a frame waits for the /world/state of its own step
 
 
-class Pose:
-    """The robot's cell, heading and way ahead at one step (from /world/state)."""
-
-    def __init__(self, cell: Cell, heading: Cell, path: list[Cell]) -> None:
-        self.cell, self.heading, self.path = cell, heading, path
+def _stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class DetectorNode(Node):
@@ -85,8 +82,7 @@ class DetectorNode(Node):
         self.tracker = ConflictTracker(robot_id, int(self._p("clear_frames")),
                                        int(self._p("confirm_frames")),
                                        max(0, int(self._p("republish_every"))))
-        self._poses: OrderedDict[int, Pose] = OrderedDict()
-        self._pose_arrived = threading.Condition()
+        self._poses = PoseHistory(_POSE_HISTORY)
         self._last_cell: Cell | None = None
         self._last_move: Cell | None = None
         self._geometry_from_info = False
@@ -140,13 +136,7 @@ class DetectorNode(Node):
             plan = cells_from_msgs(robot.plan)
             step = int(robot.plan_step)
             heading = heading_from_plan(cell, plan, step, self._last_move)
-            key = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            with self._pose_arrived:
-                self._poses[key] = Pose(cell, heading, plan[step + 1:])
-                self._poses.move_to_end(key)
-                while len(self._poses) > _POSE_HISTORY:
-                    self._poses.popitem(last=False)
-                self._pose_arrived.notify_all()
+            self._poses.add(_stamp_ns(msg.header.stamp), Pose(cell, heading, plan[step + 1:]))
             return
 
     def _on_info(self, msg: CameraInfo) -> None:
@@ -175,26 +165,13 @@ class DetectorNode(Node):
             except Exception as exc:  # noqa: BLE001 - one bad frame must not kill the detector
                 self.get_logger().error(f"frame skipped: {exc}", throttle_duration_sec=5.0)
 
-    def _pose_for(self, msg: Image) -> Pose | None:
-        """The pose at the frame's step (same stamp), or None if that step's state does not
-        arrive in time.
-
-        Never another step's pose: the world-state reader keeps only the newest message, so a
-        burst of steps can skip a step's pose, and a frame seen from one cell but placed at the
-        next reports the blockage a cell too far. The newest frame always has its pose (the
-        simulator publishes a step's world state before its frames).
-        """
-        key = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        with self._pose_arrived:
-            self._pose_arrived.wait_for(lambda: key in self._poses or self._stop, _POSE_WAIT)
-            return self._poses.get(key)
-
     def _process(self, msg: Image) -> None:
         if msg.encoding not in ("bgr8", "rgb8"):
             self.get_logger().warning(f"unsupported encoding {msg.encoding}",
                                       throttle_duration_sec=10.0)
             return
-        pose = self._pose_for(msg)
+        # the pose of the frame's own step, never another (warehouse_sim.pose_history)
+        pose = self._poses.at(_stamp_ns(msg.header.stamp), _POSE_WAIT)
         if pose is None:
             self.get_logger().info("frame skipped: no /world/state of the robot at its stamp",
                                    throttle_duration_sec=10.0)
@@ -234,6 +211,7 @@ class DetectorNode(Node):
         with self._wakeup:
             self._stop = True
             self._wakeup.notify()
+        self._poses.close()
         self._worker.join(timeout=2.0)
 
 
