@@ -140,8 +140,9 @@ def test_conflict_from_the_cli_becomes_a_recorded_help_request(live_fleet, env, 
                               "help_msgs/msg/Conflict", "--once")
     wait_for(observer, subscribers("/picker_1/conflicts", 2),        # the picker and the echo
              timeout=60, processes=[replay_echo])
+    # the player is a new participant: it starts once it matched both readers itself
     play = _ros2(env, "bag", "play", str(bag_dir), "--topics", "/picker_1/conflicts",
-                 "--wait-for-subscribers", "60", timeout=90)
+                 "--wait-for-subscribers", "60", "--min-subscribers", "2", timeout=90)
     assert play.returncode == 0, play.stderr
     out, err = replay_echo.communicate(timeout=60)
     assert "conflict_id: cli-1" in out and "detector: cli" in out

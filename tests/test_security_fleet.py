@@ -67,7 +67,10 @@ def secure_sim(ros_env, ros_domain, keystore, tmp_path_factory):
     env = dict(ros_env, HELP_AUTH_MODE="enforce", HELP_KEYSTORE=str(keystore.root))
     group = ProcessGroup(tmp_path_factory.mktemp("logs"), env)
     group.start("sim", [sys.executable, "-m", "warehouse_sim.sim_node", "--ros-args",
-                        "-p", f"scenario_file:={scenario}", "-p", "autostart:=false"])
+                        "-p", f"scenario_file:={scenario}", "-p", "autostart:=false",
+                        # the test speaks for mobile_1 with single states, no heartbeat: the
+                        # liveness rule (test_sim_liveness) would halt it while bags replay
+                        "-p", "robot_timeout:=0.0"])
     group.start("detector", [sys.executable, "-m", "warehouse_sim.detector_node",
                              "--ros-args", "-r", "__ns:=/mobile_1"])
     node = TestNode(ros_domain, "security_test")

@@ -249,14 +249,15 @@ def play(
     exclude_regex: str | None = None, exclude_topics: Iterable[str] = (),
     remap: dict[str, str] | None = None, start_paused: bool = False,
     spin: Callable[[float], None] | None = None, controls: bool | None = None,
-    keyboard: bool = False,
+    keyboard: bool = False, min_subscribers: int = 0,
 ) -> int:
     """Publish a bag's messages with their recorded spacing / rate; returns messages sent.
 
     node: publish from this node (else a private 'rosbag2_player' node is created);
     wait_for_subscribers: at most this many seconds before the first message for
     subscribers to match (discovery can take seconds; messages sent before a volatile
-    subscriber matched are lost); play starts earlier once matches stop changing.
+    subscriber matched are lost); play starts earlier once matches stop changing, or, with
+    min_subscribers > 0, once every topic has that many matched subscribers.
     clock_hz > 0 also publishes the bag time on /clock. domain_id: ROS domain of the
     private node (default: ROS_DOMAIN_ID). topics/regex/exclude_*: see select_topics;
     remap: {'/bag/topic': '/published/as'}.
@@ -271,6 +272,8 @@ def play(
         raise CliError(f'--rate must be > 0, got {rate}')
     if start_offset < 0 or delay < 0:
         raise CliError('--start-offset and --delay must be >= 0')
+    if min_subscribers < 0:
+        raise CliError(f'--min-subscribers must be >= 0, got {min_subscribers}')
     info = read_info(path)
     offers = topic_qos_profiles(path)
     chosen = set(select_topics([t.name for t in info.topics], topics, regex, exclude_regex,
@@ -310,7 +313,7 @@ def play(
         say(f"Playing '{info.path}' at rate {rate:g}: {len(publishers)} topics")
         timeline = _Timeline(rate, stop, clock, control, spin)
         _await_subscribers(list(publishers.values()), wait_for_subscribers, stop,
-                           timeline.idle)
+                           timeline.idle, min_subscribers)
         if control.paused:
             say('Paused: resume with the space key or '
                 f"'ros2 service call {player.get_fully_qualified_name()}/resume "
@@ -346,8 +349,9 @@ STEP = 0.05  # seconds; longest sleep of the replay loop (reaction time to stop/
 
 
 def _await_subscribers(publishers: list[Any], patience: float, stop: Callable[[], bool],
-                       idle: Callable[[float], None]) -> None:
-    """Idle until some publisher has subscribers and the counts settled, or patience ends."""
+                       idle: Callable[[float], None], minimum: int = 0) -> None:
+    """Idle until some publisher has subscribers and the counts settled (with ``minimum``:
+    until every publisher has that many), or patience ends."""
     start = time.monotonic()
     last: tuple[int, ...] | None = None
     changed = start
@@ -356,7 +360,10 @@ def _await_subscribers(publishers: list[Any], patience: float, stop: Callable[[]
         if now - start >= patience:
             return
         counts = tuple(p.get_subscription_count() for p in publishers)
-        if counts != last:
+        if minimum > 0:
+            if all(c >= minimum for c in counts):
+                return
+        elif counts != last:
             last, changed = counts, now
         elif any(counts) and now - changed >= SETTLE:
             return

@@ -154,6 +154,9 @@ def _register_bag(subparsers: Any) -> None:
     p.add_argument('--wait-for-subscribers', type=float, default=4.0, metavar='SECONDS',
                    help='Wait up to this long for subscribers to match before the first '
                         'message (ros2_lite extension; default: %(default)s, 0: no wait)')
+    p.add_argument('--min-subscribers', type=int, default=0, metavar='N',
+                   help='Within that wait, start once every played topic has N matched '
+                        'subscribers (ros2_lite extension; default 0: once matches settle)')
     p.set_defaults(func=cmd_bag_play)
 
 
@@ -202,7 +205,8 @@ def cmd_bag_play(args: argparse.Namespace) -> int:
              should_stop=lambda: session.stop_requested, regex=args.regex,
              exclude_regex=args.exclude_regex, exclude_topics=args.exclude_topics,
              remap=remaps, start_paused=args.start_paused, spin=session.spin_once,
-             controls=True, keyboard=not args.disable_keyboard_controls)
+             controls=True, keyboard=not args.disable_keyboard_controls,
+             min_subscribers=args.min_subscribers)
     return 0
 
 

@@ -383,11 +383,20 @@ class Experiment:
             # matched with every robot (a fixed pause was too short on a loaded machine)
             node_recorder = recorder[0]
 
-            def bag_listens() -> bool:
-                sub = node_recorder._subscriptions.get(names.HELP_REQUESTS)  # noqa: SLF001
-                return sub is not None and sub.get_publisher_count() >= len(self.robot_ids)
+            # and so are the bag's readers of the picker's offers and acks with every forklift
+            # (the robots make those writers when they see a peer; the bag polls the graph)
+            helpers = len(self.robot_ids) - 1
+            wanted = {names.HELP_REQUESTS: len(self.robot_ids),
+                      names.robot_topic(REQUESTER, names.OFFERS): helpers,
+                      names.robot_topic(REQUESTER, names.ACKS): helpers}
 
-            self.client.wait_for(bag_listens, 20.0, "the bag to subscribe /help/requests")
+            def bag_listens() -> bool:
+                subs = node_recorder._subscriptions  # noqa: SLF001
+                return all(topic in subs and subs[topic].get_publisher_count() >= n
+                           for topic, n in wanted.items())
+
+            self.client.wait_for(bag_listens, 20.0,
+                                 "the bag to subscribe the request, offer and ack topics")
         # A camera frame per step: the pallet comes into view on the first one. Should that
         # frame be lost (a loaded machine), a further step brings another; the picker stays
         # blocked in front of the pallet meanwhile.
