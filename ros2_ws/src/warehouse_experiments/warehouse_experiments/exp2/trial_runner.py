@@ -40,6 +40,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -233,6 +234,13 @@ class Experiment:
         self.world: Any = None
         node.create_subscription(WorldState, names.WORLD_STATE, self._on_world, STATE_QOS)
         self._control = node.create_client(Control, names.SIM_CONTROL)
+        # The trial's bag recorder subscribes, writes and stops in the client's executor
+        # thread (one timer for the whole run): destroying its subscriptions from this thread
+        # while the executor waits on them raised InvalidHandle in the spin thread.
+        self._bag_lock = threading.Lock()
+        self._bag: Any = None                     # (NodeRecorder, stopped Event | None)
+        if self.record_bags:
+            node.create_timer(0.2, self._bag_tick)
         deadline = time.monotonic() + 90.0
         for client in (self._control,):
             while not client.wait_for_service(timeout_sec=1.0):
@@ -241,6 +249,32 @@ class Experiment:
                     raise TrialError(f"service {client.srv_name} did not come up")
         self.client.wait_for_robots(timeout=90.0)
         self._camera_seen = False
+
+    def _bag_tick(self) -> None:
+        """Executor thread: poll the current trial's recorder, or stop it when asked."""
+        with self._bag_lock:
+            if self._bag is None:
+                return
+            recorder, stopped = self._bag
+            if stopped is None:
+                recorder.poll()
+                return
+            self._bag = None
+        recorder.stop()
+        stopped.set()
+
+    def _stop_bag(self, recorder) -> None:
+        """Stop ``recorder`` in the executor thread and wait for it (10 s at most)."""
+        stopped = threading.Event()
+        with self._bag_lock:
+            if self._bag is not None and self._bag[0] is recorder:
+                self._bag = (recorder, stopped)
+            else:
+                stopped.set()
+        if not stopped.wait(10.0):
+            with self._bag_lock:
+                self._bag = None
+            recorder.stop()                      # the executor is gone: nothing waits on it
 
     def _on_world(self, msg) -> None:
         with self.client.lock:
@@ -335,9 +369,8 @@ class Experiment:
             record = self._protocol_and_execution(spec, strategies, name, started, recorder)
         finally:
             if recorder is not None:
-                node_recorder, writer, timer = recorder
-                self.client.node.destroy_timer(timer)
-                node_recorder.stop()
+                node_recorder, writer = recorder
+                self._stop_bag(node_recorder)
                 writer.close()
         write_atomic(self.out_dir / f"{name}.json", json.dumps(record, indent=1))
         return record
@@ -370,9 +403,10 @@ class Experiment:
         topics += [names.robot_topic(r, t) for r in self.robot_ids for t in PER_ROBOT_TOPICS]
         node_recorder = NodeRecorder(self.client.node, writer, topics=topics,
                                      log=lambda _text: None)
-        # Subscribing and writing both happen in the client's executor thread.
-        timer = self.client.node.create_timer(0.2, node_recorder.poll)
-        return node_recorder, writer, timer
+        # subscribing, writing and stopping all happen in the client's executor thread
+        with self._bag_lock:
+            self._bag = (node_recorder, None)
+        return node_recorder, writer
 
     def _protocol_and_execution(self, spec: exp2.TrialSpec, strategies: Sequence[str],
                                 name: str, started: float, recorder) -> dict[str, Any]:
