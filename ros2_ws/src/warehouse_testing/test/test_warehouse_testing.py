@@ -42,9 +42,11 @@ def test_leases_are_exclusive_and_in_the_safe_range(tmp_path):
 
 
 def test_all_ids_taken_is_a_clear_error(tmp_path, monkeypatch):
+    # the lock files alone decide here: another suite on this machine may really be using
+    # domains 50-51 (the graph probe has its own test below)
+    monkeypatch.setattr(domains, "domain_in_use", lambda _d: False)
     monkeypatch.setattr(domains, "LAST_ID", domains.FIRST_ID + 1)
     held = [domains.allocate(tmp_path), domains.allocate(tmp_path)]
-    monkeypatch.setattr(domains, "domain_in_use", lambda _d: False)
     with pytest.raises(RuntimeError, match="all ROS domain ids 50..51 are leased"):
         domains.allocate(tmp_path)
     for lease in held:
@@ -56,6 +58,7 @@ def test_a_killed_holder_gives_its_id_back(tmp_path):
     code = textwrap.dedent(f"""
         import sys, time
         from warehouse_testing import domains
+        domains.domain_in_use = lambda _d: False      # only the lock files count here
         domains.LAST_ID = domains.FIRST_ID + 2
         held = [domains.allocate(__import__('pathlib').Path({str(tmp_path)!r}))
                 for _ in range(3)]
