@@ -39,6 +39,7 @@ PARAMETERS = {
     "max_queue": (64, "requests waiting at most; more are refused"),
     "cache_entries": (16, "prompt prefixes whose KV state is kept (LRU)"),
     "cache_mb": (512, "memory for saved prefix states (MiB)"),
+    "memo_entries": (256, "greedy answers remembered by request (0 = off)"),
     "default_timeout": (30.0, "deadline of a request that names none (s)"),
     "max_timeout": (300.0, "longest deadline accepted (s)"),
     "default_max_tokens": (64, "max_tokens of a request that names none"),
@@ -68,7 +69,8 @@ class LlmNode(Node):
         self.model_name = model.name
         self.service = llm_service.LlmService(
             model, max_queue=int(p["max_queue"]), cache_entries=int(p["cache_entries"]),
-            cache_bytes=int(p["cache_mb"]) * 1024 * 1024)
+            cache_bytes=int(p["cache_mb"]) * 1024 * 1024,
+            memo_entries=max(0, int(p["memo_entries"])))
         group = ReentrantCallbackGroup()
         self._diag_pub = self.create_publisher(String, names.LLM_DIAGNOSTICS, DIAGNOSTICS_QOS)
         self._srv = self.create_service(Generate, names.LLM_SERVICE, self._on_generate,

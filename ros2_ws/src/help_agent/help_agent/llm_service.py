@@ -9,6 +9,10 @@ except ROS, so it is tested with a fake engine:
   the others; bounded in size.
 * ``PrefixCache``: saved engine states keyed by prefix text, LRU by count and bytes, so
   interleaved requests of different robots and prompt kinds do not evict each other.
+* ``AnswerMemo``: greedy (temperature 0) answers keyed by the whole request, so robots of one
+  kind that ask the same question in the same round (same prompt, grammar and limits) get the
+  answer the model already produced for it instead of queueing behind it; greedy decoding is a
+  function of its prompt, so the answer is the one the model would give again.
 * ``LlmService``: one worker thread that takes the next request, answers ``timeout`` if its
   deadline passed while queued (or stops the generation when it passes meanwhile), restores or
   evaluates its prefix, compiles its grammar once, completes, and keeps statistics.
@@ -218,16 +222,60 @@ class PrefixCache:
             self.evictions += 1
 
 
+MemoKey = tuple[str, str, str, int, tuple[str, ...]]
+
+
+class AnswerMemo:
+    """Greedy answers by request (prefix, suffix, grammar, max_tokens, stop), LRU-bounded."""
+
+    def __init__(self, max_entries: int = 256) -> None:
+        self.max_entries = max_entries
+        self._items: OrderedDict[MemoKey, Result] = OrderedDict()
+        self.hits = 0
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    @staticmethod
+    def key(request: Request) -> MemoKey | None:
+        """The memo key, or ``None`` for a sampled request (its answer is not a function)."""
+        if request.temperature != 0.0:
+            return None
+        return (request.prefix, request.suffix, request.grammar, request.max_tokens,
+                request.stop)
+
+    def get(self, request: Request) -> Result | None:
+        key = self.key(request)
+        found = self._items.get(key) if key is not None and self.max_entries > 0 else None
+        if found is None:
+            return None
+        self._items.move_to_end(key)
+        self.hits += 1
+        return Result(OK, text=found.text, prompt_tokens=found.prompt_tokens,
+                      completion_tokens=found.completion_tokens, prefix_cache="memo")
+
+    def put(self, request: Request, result: Result) -> None:
+        key = self.key(request)
+        if key is None or self.max_entries <= 0 or result.status != OK:
+            return
+        self._items[key] = result
+        self._items.move_to_end(key)
+        while len(self._items) > self.max_entries:
+            self._items.popitem(last=False)
+
+
 class LlmService:
     """One engine, one worker thread, a fair queue; ``submit`` never blocks on the model."""
 
     def __init__(self, engine: Engine, *, max_queue: int = 64, cache_entries: int = 16,
                  cache_bytes: int = 512 * 1024 * 1024, min_prefix_tokens: int = 32,
-                 clock: Callable[[], float] = time.monotonic, window: int = 200) -> None:
+                 memo_entries: int = 256, clock: Callable[[], float] = time.monotonic,
+                 window: int = 200) -> None:
         self.engine = engine
         self.clock = clock
         self.min_prefix_tokens = min_prefix_tokens
         self.cache = PrefixCache(cache_entries, cache_bytes)
+        self.memo = AnswerMemo(memo_entries)
         self._queue = FairQueue(max_queue)
         self._grammars: dict[str, Any] = {}
         self._grammar_errors: dict[str, str] = {}
@@ -237,7 +285,7 @@ class LlmService:
         self._latencies: deque[float] = deque(maxlen=window)
         self._queue_waits: deque[float] = deque(maxlen=window)
         self.counts = {name: 0 for name in STATUS_NAMES.values()}
-        self.prefix_counts = {"live": 0, "restored": 0, "miss": 0, "none": 0}
+        self.prefix_counts = {"live": 0, "restored": 0, "miss": 0, "none": 0, "memo": 0}
         self.served_tokens = {"prompt": 0, "prompt_eval": 0, "completion": 0}
         self._thread = threading.Thread(target=self._run, name="llm-service", daemon=True)
         self._thread.start()
@@ -253,6 +301,13 @@ class LlmService:
             problem = validate(request)
             if not problem and self._stopping:
                 problem = "the service is shutting down"
+            if not problem:
+                remembered = self.memo.get(request)
+                if remembered is not None:         # answered now: nothing to queue behind
+                    self.prefix_counts["memo"] += 1
+                    remembered.queue_length = ticket.queue_length
+                    self._finish(ticket, remembered)
+                    return ticket
             if not problem and not self._queue.push(ticket):
                 problem = f"queue full ({self._queue.max_size} requests)"
             if problem:
@@ -278,6 +333,7 @@ class LlmService:
                 "served": dict(self.counts),
                 "prefix_cache": {**self.prefix_counts, "entries": len(self.cache),
                                  "bytes": self.cache.bytes, "evictions": self.cache.evictions},
+                "memo": {"entries": len(self.memo), "hits": self.memo.hits},
                 "grammars": len(self._grammars),
                 "tokens": dict(self.served_tokens),
                 "latency_s": _summary(lat),
@@ -362,6 +418,12 @@ class LlmService:
             why = "cancelled by the caller" if ticket.cancelled else (
                 f"deadline passed after {queued:.2f} s in the queue")
             return Result(TIMEOUT, error=why, queue_seconds=queued)
+        with self._cond:
+            remembered = self.memo.get(req)     # an identical request finished while it waited
+        if remembered is not None:
+            self.prefix_counts["memo"] += 1
+            remembered.queue_seconds = queued
+            return remembered
         try:
             grammar = self._grammar(req.grammar) if req.grammar else None
         except ValueError as exc:
@@ -384,12 +446,15 @@ class LlmService:
         status, error = OK, ""
         if out.stopped_by_deadline or end > ticket.deadline:
             status, error = TIMEOUT, f"deadline passed during generation ({end - start:.2f} s)"
-        return Result(status, text=out.text if status == OK else "", error=error,
-                      prompt_tokens=out.prompt_tokens,
-                      prompt_eval_tokens=out.prompt_eval_tokens + prefix_evaluated,
-                      completion_tokens=out.completion_tokens,
-                      prefix_cache="" if how == "none" else how, queue_seconds=queued,
-                      prefix_seconds=prepared - start, generate_seconds=end - prepared)
+        result = Result(status, text=out.text if status == OK else "", error=error,
+                        prompt_tokens=out.prompt_tokens,
+                        prompt_eval_tokens=out.prompt_eval_tokens + prefix_evaluated,
+                        completion_tokens=out.completion_tokens,
+                        prefix_cache="" if how == "none" else how, queue_seconds=queued,
+                        prefix_seconds=prepared - start, generate_seconds=end - prepared)
+        with self._cond:
+            self.memo.put(req, result)
+        return result
 
 
 def _summary(values: Sequence[float]) -> dict[str, float]:

@@ -119,6 +119,9 @@ class HelpAnswer:
     offer_text: str
     reason: str
     source: str
+    #: the model's own offer sentence, without the facts appended for the requester; it, not
+    #: the robot-specific ``offer_text``, is what the offer->STL step translates
+    words: str = ""
 
 
 @dataclass(frozen=True)
@@ -266,14 +269,14 @@ CAN_INSTRUCTION = (
     "capability.\n\n"
 )
 CAN_EXAMPLES: tuple[tuple[str, str, str], ...] = (
-    ("forklift at (2, 9); capabilities: can navigate; can lift pallets",
+    ("forklift; capabilities: can navigate; can lift pallets",
      "mobile_1 is blocked by a pallet at (7, 4); required: lift pallets",
      " yes\nuses: lift pallets; navigate\n"
      "offer: I will lift the pallet at (7, 4) out of the aisle.\n"),
-    ("mobile_picker at (0, 0); capabilities: can navigate; cannot lift pallets",
+    ("mobile_picker; capabilities: can navigate; cannot lift pallets",
      "mobile_2 is blocked by a pallet at (10, 5); required: lift pallets",
      " no\nreason: I cannot lift pallets.\n"),
-    ("forklift at (14, 1); capabilities: can navigate; can lift pallets",
+    ("forklift; capabilities: can navigate; can lift pallets",
      "picker_3 is blocked by a box at (4, 3); required: lift pallets",
      " yes\nuses: lift pallets\n"
      "offer: I can move the box at (4, 3) away.\n"),
@@ -347,10 +350,15 @@ def can_help_prefix() -> str:
 
 
 def can_help_suffix(request: RequestInfo, me: RobotProfile) -> str:
-    """The per-call part of the can-help prompt: this robot and this request."""
+    """The per-call part of the can-help prompt: this robot's kind and this request.
+
+    Whether a robot can help depends on its capabilities, not on where it stands (the planner
+    prices the distance in tau_help), so the question names no position: robots of one kind ask
+    the same question and the shared model answers it once (``llm_service.AnswerMemo``).
+    """
     required = "; ".join(request.required_capabilities) or "unknown"
     scene = request.conflict_description.strip().rstrip(".") or "a conflict"
-    return (f"Robot: {me.robot_type} at {cell_text(me.cell)}; capabilities: {me.capabilities}\n"
+    return (f"Robot: {me.robot_type}; capabilities: {me.capabilities}\n"
             f"Request: {request.requester_id} is blocked by {scene} at "
             f"{cell_text(request.conflict_cell)}; required: {required}\nCan help:")
 
@@ -368,9 +376,16 @@ def stl_prefix() -> str:
 
 
 def stl_query(answer: HelpAnswer, site: HelpSite) -> str:
-    """The sentence to translate: the offer's words and where the object is to go."""
-    return (f"{answer.offer_text} The object stands at {site.help_region} and "
-            f"{site.drop_region} is free.")
+    """The sentence to translate: the offer's own words and where the object is to go.
+
+    No robot id, cell or distance: those do not change the help task, and leaving them out lets
+    helpers that gave the same offer share one translation.
+    """
+    words = answer.words.strip() or (f"I will pick up the pallet at {site.help_region} and "
+                                     f"place it at {site.drop_region}.")
+    if not words.endswith((".", "!", "?")):
+        words += "."
+    return f"{words} The object stands at {site.help_region} and {site.drop_region} is free."
 
 
 def stl_grammar_for(placeholders: Sequence[str]) -> str:
@@ -483,7 +498,8 @@ class LlmReasoner:
         offer = parsed.group(2).strip()
         # the requester must read where and what: keep the model's words, add the facts
         facts = offer_text(request, me, [ability_of(p) or p for p in uses], distance, site)
-        return HelpAnswer(True, uses, f"{offer} [{facts}]" if offer else facts, "", "llm")
+        return HelpAnswer(True, uses, f"{offer} [{facts}]" if offer else facts, "", "llm",
+                          words=offer)
 
     def help_stl(self, request: RequestInfo, answer: HelpAnswer, me: RobotProfile, *,
                  site: HelpSite, regions: Sequence[str]) -> HelpStl:

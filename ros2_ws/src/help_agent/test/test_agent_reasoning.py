@@ -113,9 +113,29 @@ def test_llm_backend_uses_grammars_and_logs_every_call(grid, site):
     assert "prop_1" in grammars[2] and "help_site" not in grammars[2]
     stl_prompt = model.calls[2][0]
     assert stl_prompt.startswith(reasoning.stl_prefix())
-    assert "help_site" not in stl_prompt and "prop_1 (7, 4)" in stl_prompt
+    # it translates the model's own words and the site, not the robot-specific facts
+    assert "help_site" not in stl_prompt
+    assert stl_prompt.endswith("I will move the pallet away. The object stands at prop_1 and "
+                               "prop_2 is free.\nSTL:")
+    assert FORKLIFT.robot_id not in stl_prompt and "12 steps" not in stl_prompt
     assert [r["step"] for r in logs] == ["need_help", "can_help", "offer_to_stl"]
     assert all("prompt" in r and "seconds" in r for r in logs)
+
+
+def test_robots_of_one_kind_ask_the_same_can_help_question_wherever_they_stand(site):
+    """The shared model's memo can answer them once: the question names no robot position."""
+    request = RequestInfo("r1", "mobile_1", "mobile_1 needs a pallet lifted",
+                          "a pallet blocks the aisle", (7, 4), ("lift pallets",))
+    near = reasoning.RobotProfile("forklift_1", "forklift", FORKLIFT.capabilities, (1, 1))
+    far = reasoning.RobotProfile("forklift_2", "forklift", FORKLIFT.capabilities, (18, 9))
+    picker = reasoning.RobotProfile("mobile_2", "mobile_picker", PICKER.capabilities, (1, 1))
+    assert reasoning.can_help_suffix(request, near) == reasoning.can_help_suffix(request, far)
+    assert reasoning.can_help_suffix(request, near) != reasoning.can_help_suffix(request, picker)
+    said = reasoning.HelpAnswer(True, ("lift pallets",), "forklift_1 at (1, 1) ...", "", "llm",
+                                words="I will lift the pallet out of the aisle.")
+    other = reasoning.HelpAnswer(True, ("lift pallets",), "forklift_2 at (18, 9) ...", "", "llm",
+                                 words="I will lift the pallet out of the aisle.")
+    assert reasoning.stl_query(said, site) == reasoning.stl_query(other, site)
 
 
 def test_llm_backend_is_overruled_when_it_contradicts_declared_capabilities(site):

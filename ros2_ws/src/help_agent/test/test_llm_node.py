@@ -71,15 +71,22 @@ def llm_node(tmp_path_factory):
 @pytest.mark.llm
 def test_two_robots_interleaved_are_both_answered_with_prefix_reuse(llm_node):
     domain, proc, log = llm_node
+    # two robots of different kinds, each with its own conflict: no two prompts are the same,
+    # so every call is really served by the model (identical ones are the memo's, checked last)
     me = {"forklift_1": reasoning.RobotProfile("forklift_1", "forklift",
                                                "can navigate; can lift pallets", (2, 9)),
-          "forklift_2": reasoning.RobotProfile("forklift_2", "forklift",
-                                               "can navigate; can lift pallets", (14, 1))}
-    conflict = reasoning.ConflictInfo("c1", "a pallet blocks the aisle", "pallet", (7, 4))
+          "mobile_2": reasoning.RobotProfile("mobile_2", "mobile_picker",
+                                             "can navigate; cannot lift pallets", (14, 1))}
+    conflicts = {"forklift_1": reasoning.ConflictInfo("c1", "a pallet blocks the aisle",
+                                                      "pallet", (7, 4)),
+                 "mobile_2": reasoning.ConflictInfo("c2", "a box stands in the cross aisle",
+                                                    "box", (10, 5))}
     picker = reasoning.RobotProfile("mobile_1", "mobile_picker",
                                     "can navigate; cannot lift pallets", (7, 3))
-    request = reasoning.RequestInfo("r1", "mobile_1", "", "a pallet blocks the aisle", (7, 4),
-                                    ("lift pallets",))
+    requests = {"can": reasoning.RequestInfo("r1", "mobile_1", "", "a pallet blocks the aisle",
+                                             (7, 4), ("lift pallets",)),
+                "can_other": reasoning.RequestInfo("r2", "mobile_3", "", "a pallet in the aisle",
+                                                   (12, 2), ("lift pallets",))}
     clients = {rid: ServiceLanguageModel(rid, timeout=240.0, connect_timeout=120.0,
                                          domain_id=domain) for rid in me}
     for client in clients.values():
@@ -90,13 +97,13 @@ def test_two_robots_interleaved_are_both_answered_with_prefix_reuse(llm_node):
 
     def robot(rid: str) -> None:
         try:
-            for kind in ("can", "need", "can"):
-                if kind == "can":
-                    prompt = reasoning.can_help_prompt(request, me[rid])
+            for kind in ("can", "need", "can_other", "can"):
+                if kind != "need":
+                    prompt = reasoning.can_help_prompt(requests[kind], me[rid])
                     grammar = reasoning.can_help_grammar()
                 else:
-                    prompt = reasoning.need_help_prompt(conflict, picker)
-                    grammar = reasoning.need_help_grammar(conflict.cell)
+                    prompt = reasoning.need_help_prompt(conflicts[rid], picker)
+                    grammar = reasoning.need_help_grammar(conflicts[rid].cell)
                 # a few tokens suffice: the test is about queueing and prefix reuse
                 out = clients[rid].generate(prompt, grammar=grammar, max_tokens=4,
                                             stop=("\n\n",), seed=0)
@@ -114,10 +121,18 @@ def test_two_robots_interleaved_are_both_answered_with_prefix_reuse(llm_node):
         assert not errors, errors
         assert proc.poll() is None, log.read_text()[-2000:]
         for rid, outs in results.items():
-            assert [k for k, _ in outs] == ["can", "need", "can"], rid
+            assert [k for k, _ in outs] == ["can", "need", "can_other", "can"], rid
+            first, repeat = outs[0][1], outs[3][1]
+            assert first.prompt_eval_tokens > 0 and first.prefix_cache != "memo"
+            # the robot's second, identical greedy question is answered from the memo
+            assert repeat.prefix_cache == "memo" and repeat.prompt_eval_tokens == 0
+            assert repeat.text == first.text
             for _kind, out in outs:
                 assert out.text.startswith((" yes", " no")), out.text
-                assert out.prompt_eval_tokens > 0 and out.prefix_cache
+            outs[:] = outs[:3]
+        for rid, outs in results.items():
+            for _kind, out in outs:
+                assert out.prompt_eval_tokens > 0 and out.prefix_cache, (rid, out)
         calls = [out for outs in results.values() for _, out in outs]
         # each prefix is evaluated once (a miss) at most; every other call only its suffix
         misses = [o for o in calls if o.prefix_cache == "miss"]
@@ -130,6 +145,7 @@ def test_two_robots_interleaved_are_both_answered_with_prefix_reuse(llm_node):
         # the diagnostics topic reports the service's counters
         diag = _one_diagnostics(domain)
         assert diag["served"]["ok"] >= 6 and "queue_length" in diag
+        assert diag["memo"]["hits"] >= 2
         assert diag["prefix_cache"]["entries"] >= 2
     finally:
         for client in clients.values():

@@ -85,7 +85,15 @@ def engine():
 
 @pytest.fixture
 def service(engine):
-    svc = LlmService(engine, min_prefix_tokens=8)
+    """The queue and cache mechanics, with identical requests really served each time."""
+    svc = LlmService(engine, min_prefix_tokens=8, memo_entries=0)
+    yield svc
+    svc.close()
+
+
+@pytest.fixture
+def memo_service(engine):
+    svc = LlmService(engine, min_prefix_tokens=8, memo_entries=2)
     yield svc
     svc.close()
 
@@ -242,3 +250,57 @@ def test_close_answers_queued_requests(engine):
     engine.gate.set()
     closer.join(10)
     assert first.wait(5) is not None
+
+
+def test_an_identical_greedy_request_is_answered_from_the_memo(engine, memo_service):
+    first = wait_all([memo_service.submit(req("a"))])[0]
+    again = memo_service.submit(req("a"))
+    assert again.done.is_set(), "a remembered answer is given at once, without queueing"
+    assert again.result.status == llm_service.OK and again.result.text == first.text
+    assert again.result.prefix_cache == "memo" and again.result.prompt_eval_tokens == 0
+    assert again.result.completion_tokens == first.completion_tokens
+    assert len(engine.evaluated) == 1
+    assert memo_service.stats()["memo"] == {"entries": 1, "hits": 1}
+
+
+def test_the_memo_also_answers_requests_that_queued_behind_their_twin(engine, memo_service):
+    """Six robots of one kind ask at once: the model answers the first, the rest wait for it."""
+    engine.gate.clear()
+    tickets = [memo_service.submit(Request(f"r{i}", PREFIX_A, "same question", "", 4, (),
+                                           0.0, 0, 10.0)) for i in range(6)]
+    assert engine.started.wait(5)
+    engine.gate.set()
+    results = wait_all(tickets)
+    assert all(r.status == llm_service.OK and r.text == "ok" for r in results)
+    assert len(engine.evaluated) == 1
+    assert [r.prefix_cache for r in results].count("memo") == 5
+
+
+@pytest.mark.parametrize("change", ["suffix", "grammar", "max_tokens", "stop", "temperature"])
+def test_requests_that_differ_or_sample_are_served_by_the_model(engine, memo_service, change):
+    base = req("a")
+    other = req("a")
+    setattr(other, change, {"suffix": "a asks again", "grammar": "root ::= \"x\"",
+                            "max_tokens": 5, "stop": ("\n",), "temperature": 0.7}[change])
+    wait_all([memo_service.submit(base)])
+    result = wait_all([memo_service.submit(other)])[0]
+    assert result.prefix_cache != "memo" and len(engine.evaluated) == 2
+    if change == "temperature":                  # a sampled answer is never remembered either
+        result = wait_all([memo_service.submit(other)])[0]
+        assert result.prefix_cache != "memo" and len(engine.evaluated) == 3
+
+
+def test_failed_answers_are_not_remembered_and_the_memo_is_bounded(engine, memo_service):
+    engine.step_delay = 0.05
+    cut = wait_all([memo_service.submit(req("a", timeout=0.2, max_tokens=100))])[0]
+    assert cut.status == llm_service.TIMEOUT
+    engine.step_delay = 0.0
+    retry = wait_all([memo_service.submit(req("a", timeout=10.0, max_tokens=100))])[0]
+    assert retry.status == llm_service.OK and retry.prefix_cache != "memo"
+    for client in ("b", "c", "d"):                # two entries at most: the oldest go first
+        wait_all([memo_service.submit(req(client))])
+    assert memo_service.stats()["memo"]["entries"] == 2
+    served = len(engine.evaluated)
+    assert wait_all([memo_service.submit(req("b"))])[0].prefix_cache != "memo"
+    assert wait_all([memo_service.submit(req("d"))])[0].prefix_cache == "memo"
+    assert len(engine.evaluated) == served + 1

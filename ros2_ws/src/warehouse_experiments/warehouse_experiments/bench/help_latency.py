@@ -11,7 +11,10 @@ requester, and time (on the client's clock, from message receipt)
 It also reports the mean time per helper spent in reasoning (``llm`` events) and in the planner
 (``planned`` events). With ``--backend llm`` one shared ``llm_node`` serves every robot; each
 helper LLM call is then split into its wait in llm_node's queue and its time in the model, with
-the prompt tokens it evaluated (the rest came from a cached prefix). ``llm-local`` is the old
+the prompt tokens it evaluated (the rest came from a cached prefix) and how many calls the node's
+answer memo served (helpers of one kind ask the same question; ``--no-memo`` turns it off and
+``--pickers K`` makes K helpers mobile pickers, a second kind). Each round uses another conflict
+cell, so no measured round repeats the warm-up's questions. ``llm-local`` is the old
 path: a model in every robot process. The issue-#13 targets (median request->ACCEPT <= 8 s,
 p95 <= 12 s with the LLM; template as fast as before, 0.17 s) are printed with the result.
 Run: ``scripts/bench_help_latency [--backend template|llm|llm-local|both] [--rounds 3]``.
@@ -36,6 +39,11 @@ from help_common.capabilities import default_capabilities
 from warehouse_bringup import fleet as fleet_file
 
 X_C = (7, 4)
+#: One conflict cell per round (round k uses ``CONFLICT_CELLS[k % 12]``): no round repeats an
+#: earlier round's questions, so llm_node's answer memo cannot answer a measured round from the
+#: warm-up; what it does answer is the same question asked by robots of one kind in one round.
+CONFLICT_CELLS = [X_C, (7, 5), (7, 6), (7, 7), (4, 4), (4, 5), (4, 6), (4, 7), (10, 4), (10, 5),
+                  (10, 6), (10, 7)]
 REQUESTER = "mobile_1"
 HELPER_CELLS = [(0, 9), (14, 9), (14, 0), (0, 0), (4, 8), (10, 1), (12, 8), (2, 1)]
 HELPER_TASKS = ["F(dock_west)", "", "F(dock_north)", "", "F(staging_west)", "", "", ""]
@@ -43,13 +51,20 @@ HELPER_TASKS = ["F(dock_west)", "", "F(dock_north)", "", "F(staging_west)", "", 
 TARGETS = {"llm": (8.0, 12.0), "template": (0.17 * 1.5, None)}
 
 
-def fleet_spec(helpers: int, horizon: int, llm_threads: int) -> dict:
+def helper_kinds(helpers: int, pickers: int) -> list[tuple[str, str]]:
+    """(robot id, robot type) of each helper: forklifts, then ``pickers`` mobile pickers."""
+    forklifts = max(0, helpers - pickers)
+    return ([(f"forklift_{i + 1}", "forklift") for i in range(forklifts)]
+            + [(f"mobile_{i + 2}", "mobile_picker") for i in range(helpers - forklifts)])
+
+
+def fleet_spec(helpers: int, horizon: int, llm_threads: int, pickers: int = 0) -> dict:
     robots = [{"id": REQUESTER, "robot_type": "mobile_picker", "start_cell": [7, 3],
                "capabilities": default_capabilities("mobile_picker")}]
-    for i in range(helpers):
+    for i, (robot_id, kind) in enumerate(helper_kinds(helpers, pickers)):
         cell = HELPER_CELLS[i % len(HELPER_CELLS)]
-        entry = {"id": f"forklift_{i + 1}", "robot_type": "forklift", "start_cell": list(cell),
-                 "capabilities": default_capabilities("forklift")}
+        entry = {"id": robot_id, "robot_type": kind, "start_cell": list(cell),
+                 "capabilities": default_capabilities(kind)}
         if HELPER_TASKS[i % len(HELPER_TASKS)]:
             entry["tasks"] = [HELPER_TASKS[i % len(HELPER_TASKS)]]
         robots.append(entry)
@@ -88,12 +103,13 @@ def target_lines(backend: str, accept: Sequence[float]) -> list[str]:
     return lines
 
 
-def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float) -> dict:
+def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float,
+              cell: tuple[int, int] = X_C) -> dict:
     client.reset_all()
     time.sleep(0.5)
     first_event = len(client.events)
     t0 = time.monotonic()
-    client.raise_conflict(REQUESTER, conflict_id, X_C)
+    client.raise_conflict(REQUESTER, conflict_id, cell)
     request = client.request_of(REQUESTER, timeout=timeout)
     rid = request.request_id
     ack = client.committed(rid, timeout=timeout)
@@ -123,6 +139,8 @@ def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float) -
                                        if "prompt_eval_tokens" in e],
             "llm_prompt_tokens": [e.get("prompt_tokens", 0) for e in llm_events
                                   if "prompt_eval_tokens" in e],
+            "llm_memo_hits": sum(e.get("prefix_cache") == "memo" for e in llm_events),
+            "conflict_cell": list(cell),
             "plan_seconds": plan, "stl_sources": sources}
 
 
@@ -238,6 +256,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--backend", choices=["template", "llm", "llm-local", "both"],
                     default="both", help="both = template and llm (the shared llm_node)")
     ap.add_argument("--helpers", type=int, default=6)
+    ap.add_argument("--pickers", type=int, default=0,
+                    help="how many of the helpers are mobile pickers (the rest are forklifts)")
+    ap.add_argument("--no-memo", action="store_true",
+                    help="llm_node answers every request with the model (memo_entries:=0)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--horizon", type=int, default=30)
     ap.add_argument("--llm-threads", type=int, default=1,
@@ -263,7 +285,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from warehouse_experiments.harness.fleet_client import FleetClient
 
 
-    spec = fleet_file.fleet_from_dict(fleet_spec(args.helpers, args.horizon, args.llm_threads))
+    spec = fleet_file.fleet_from_dict(fleet_spec(args.helpers, args.horizon, args.llm_threads,
+                                                 args.pickers))
     domain = 1 + (os.getpid() + 37) % 100
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     # measure the model's latency, however long: no robot gives up on a call first
@@ -274,7 +297,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "llm" in backends:       # robots switch to llm at run time: start the shared model now
         specs.append(fleet_file.ProcessSpec("llm_node", [
             sys.executable, "-m", "help_agent.llm_node", "--ros-args", "-r",
-            f"__ns:=/{names.LLM_NAMESPACE}", "-p", f"n_threads:={args.node_threads}"], "llm"))
+            f"__ns:=/{names.LLM_NAMESPACE}", "-p", f"n_threads:={args.node_threads}",
+            "-p", f"memo_entries:={0 if args.no_memo else 256}"], "llm"))
     for p in specs:
         out = (logs / f"{p.name}.log").open("w")
         procs.append(subprocess.Popen(p.argv, env=env, stdout=out, stderr=subprocess.STDOUT))
@@ -302,7 +326,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             results[backend] = []
             for k in range(args.rounds + 1):          # round 0 warms caches, not reported
                 try:
-                    r = run_round(client, helper_ids, f"bench-{backend}-{k}", args.timeout)
+                    r = run_round(client, helper_ids, f"bench-{backend}-{k}", args.timeout,
+                                  CONFLICT_CELLS[k % len(CONFLICT_CELLS)])
                 except TimeoutError as exc:
                     print(f"{backend} round {k}: no result: {exc}", flush=True)
                     results.setdefault(f"{backend}_failed_rounds", []).append(
@@ -343,6 +368,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             prompt = [s for r in rounds for s in r.get("llm_prompt_tokens", [])]
             print(f"  {'  prompt tokens':22s} {sum(evaluated)} evaluated of {sum(prompt)} "
                   f"(the rest from cached prefixes)")
+            memo = sum(r.get("llm_memo_hits", 0) for r in rounds)
+            print(f"  {'  memo answers':22s} {memo} of {len(llm)} calls (an identical greedy "
+                  f"question of the same round, answered once)")
         print(f"  {'helper planner call':22s} {_stats(plan)} s  ({len(plan)} calls)")
         for line in target_lines(backend, [r["request_to_accept"] for r in rounds]):
             print(line)
