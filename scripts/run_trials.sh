@@ -2,7 +2,7 @@
 # Experiment 2 (paper Sec. IV-B) through the real ROS nodes.
 #   scripts/run_trials.sh --trials 100 --seed 1 --strategies optimal,closest,first [--out DIR]
 #                         [--llm-backend template|llm|llm-local] [--bidding-window SECONDS (8)]
-#                         [--horizon H (80)] [--no-bags]
+#                         [--horizon H (80)] [--no-bags] [--llm-memo N (llm_node's: 256; 0 = off)]
 #   --llm-backend llm starts one shared llm_node (help_agent.llm_node) that serves every robot;
 #   llm-local loads a model in each robot process (slow on few cores).
 #   scripts/run_trials.sh -h|--help     print this text and exit

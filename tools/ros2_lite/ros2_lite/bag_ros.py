@@ -95,6 +95,11 @@ class NodeRecorder:
         """Topics being recorded."""
         return sorted(self._subscriptions)
 
+    def matched_publishers(self, topic: str) -> int:
+        """Writers the bag's reader of ``topic`` is matched with (0 while it is not recorded)."""
+        subscription = self._subscriptions.get(topic)
+        return subscription.get_publisher_count() if subscription is not None else 0
+
     def poll(self) -> None:
         """Subscribe to newly discovered wanted topics (nothing after stop())."""
         if self._stopped:

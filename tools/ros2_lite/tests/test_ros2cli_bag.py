@@ -134,12 +134,14 @@ def test_library_api_records_and_replays_in_process(ros_env, tmp_path) -> None:
         publisher = node.create_publisher(HelpAck, '/robot2/help/acks', 10)
         recorder = bag.BagRecorder(tmp_path / 'acks')
         watcher = NodeRecorder(node, recorder, ['/robot2/help/acks'])
+        assert watcher.matched_publishers('/robot2/help/acks') == 0     # not recorded yet
         node.create_timer(0.1, watcher.poll)
         sent = 0
 
         def send() -> None:
             nonlocal sent
-            if watcher.subscribed and sent < 8:
+            # the first ack only once the bag's reader is matched with this writer
+            if watcher.matched_publishers('/robot2/help/acks') >= 1 and sent < 8:
                 publisher.publish(HelpAck(request_id='r1', sequence=sent, result=1))
                 sent += 1
 
@@ -147,7 +149,9 @@ def test_library_api_records_and_replays_in_process(ros_env, tmp_path) -> None:
         end = time.monotonic() + 20
         while recorder.message_count() < 8 and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        assert watcher.matched_publishers('/robot2/help/acks') == 1
         watcher.stop()
+        assert watcher.matched_publishers('/robot2/help/acks') == 0
         recorder.close()
         got = [bag.deserialize(d, ty).sequence for _t, ty, _s, d in
                bag.iter_messages(tmp_path / 'acks')]

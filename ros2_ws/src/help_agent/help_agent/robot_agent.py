@@ -640,11 +640,7 @@ class RobotAgent:
                 self._log(action.kind, request_id=session.request_id, text=action.text,
                           **action.data)
                 if action.kind == "completed" and self.current_request == session.request_id:
-                    self.current_request = ""
-                    self.status = (RobotStatus.EXECUTING if len(self.plan) > 1
-                                   else RobotStatus.IDLE)
-                    self._state()
-                    self._plan_own("help completed", only_if_still=True)
+                    self._back_to_own_tasks("help completed", only_if_still=True)
 
     def _check_conflicts_cleared(self, now: float) -> None:
         """Close a blocking request whose conflict cell the world shows clear for a while.
@@ -671,11 +667,7 @@ class RobotAgent:
             self._log("conflict_cleared", request_id=session.request_id, cell=list(cell),
                       winner=session.winner or "")
             self._apply(req, session.cancel(f"the conflict cell {cell} is clear"))
-            if self.current_request == session.request_id:
-                self.current_request = ""
-            self.status = RobotStatus.EXECUTING if len(self.plan) > 1 else RobotStatus.IDLE
-            self._state()
-            self._plan_own("conflict cleared")
+            self._back_to_own_tasks("conflict cleared")
 
     def _blocking_request(self) -> RequesterSession | None:
         return next((r.session for r in self.requests.values() if r.session.blocking), None)
@@ -898,8 +890,14 @@ class RobotAgent:
                 return
             self._commit_help(payload, outcome.path)
 
-        self._plan(self.cell, planning.planner_spec(self.cfg.tasks), payload.help_stl,
-                   planning.site_regions(payload.site), f"re-plan for {request_id}", then)
+        self._plan_help(payload, self.cell, then)
+
+    def _plan_help(self, payload: OfferedHelp, start: Cell,
+                   then: Callable[[PlanOutcome | None, str], None]) -> None:
+        """Plan the help task of ``payload`` (with the own tasks) again, from ``start``."""
+        self._plan(start, planning.planner_spec(self.cfg.tasks), payload.help_stl,
+                   planning.site_regions(payload.site), f"re-plan for {payload.request_id}",
+                   then)
 
     def _replan_committed_help(self, request_id: str) -> None:
         """Re-plan a committed help task from the world's cell; FAILED if that is impossible.
@@ -926,16 +924,13 @@ class RobotAgent:
                           cell=list(self.cell))
             self._adopt_help_path(payload, outcome.path)
 
-        self._plan(start, planning.planner_spec(self.cfg.tasks), payload.help_stl,
-                   planning.site_regions(payload.site), f"re-plan for {request_id}", then)
+        self._plan_help(payload, start, then)
 
     def _fail_help(self, request_id: str, why: str) -> None:
         self._log("help_failed", request_id=request_id, reason=why)
         self._help_done = None
-        self.current_request = ""
         self._send_ack(self.helper.fail(why, self._now))
-        self.status = RobotStatus.IDLE
-        self._plan_own("help failed")
+        self._back_to_own_tasks("help failed")
 
     def _adopt_help_path(self, payload: OfferedHelp, path: list[Cell]) -> None:
         """Adopt ``path`` as the plan of the help ``payload`` describes (carry steps, the step
@@ -999,6 +994,13 @@ class RobotAgent:
         if self.helper.committed is not None:
             return RobotStatus.HELPING
         return status
+
+    def _back_to_own_tasks(self, why: str, *, only_if_still: bool = False) -> None:
+        """A request or help is over: say so, then (re-)plan the own tasks from here."""
+        self.current_request = ""
+        self.status = RobotStatus.EXECUTING if len(self.plan) > 1 else RobotStatus.IDLE
+        self._state()
+        self._plan_own(why, only_if_still=only_if_still)
 
     def _plan_own(self, why: str, only_if_still: bool = False) -> None:
         """(Re-)plan the own tasks from the current cell and adopt the plan.

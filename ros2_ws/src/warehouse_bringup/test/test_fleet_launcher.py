@@ -45,6 +45,22 @@ def test_fleet_errors_are_readable():
         fleet.fleet_from_dict({"robots": [{"id": "a/b"}]})
     with pytest.raises(fleet.FleetError, match="cannot read"):
         fleet.load_fleet("/nonexistent/fleet.yaml")
+    with pytest.raises(fleet.FleetError, match="'llm.parameters' must be a mapping"):
+        fleet.fleet_from_dict({"llm": {"parameters": [1]}, "robots": [{"id": "a"}]})
+
+
+def test_the_llm_section_configures_the_shared_llm_node():
+    spec = fleet.fleet_from_dict({
+        "llm": {"parameters": {"memo_entries": 0, "n_threads": 2}},
+        "defaults": {"llm_backend": "llm"},
+        "robots": [{"id": "f1", "llm_n_ctx": 4096}, {"id": "m1"}],
+    })
+    node = fleet.llm_node_process(spec, python="python")
+    assert node is not None and node.argv[:3] == ["python", "-m", "help_agent.llm_node"]
+    assert {"memo_entries:=0", "n_threads:=2", "n_ctx:=4096"} <= set(node.argv)
+    without = fleet.fleet_from_dict({"llm": {"parameters": {"memo_entries": 0}},
+                                     "robots": [{"id": "f1"}]})
+    assert fleet.llm_node_process(without) is None          # no robot uses llm: no node
 
 
 def test_processes_give_every_robot_its_namespace_and_parameters(tmp_path):

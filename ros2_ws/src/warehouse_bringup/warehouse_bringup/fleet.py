@@ -8,6 +8,7 @@ The fleet file (see ``config/fleet_demo.yaml``)::
       enabled: auto                                   # true | false | auto (= if importable)
       parameters: {step_period: 0.5}
       scenario: {pallets: [], events: []}             # inline scenario (robots: the fleet's)
+    llm: {parameters: {memo_entries: 256}}            # llm_node's (when a robot uses llm)
     per_robot_nodes:                                  # started in every robot's namespace
       - {module: warehouse_sim.detector_node, name: conflict_detector, enabled: auto,
          parameters: {backend: opencv}}
@@ -72,6 +73,7 @@ class Fleet:
     simulator: dict[str, Any] = field(default_factory=dict)
     per_robot_nodes: list[dict[str, Any]] = field(default_factory=list)
     source: str = ""
+    llm: dict[str, Any] = field(default_factory=dict)   # llm_node's section: {parameters: {}}
     domain: int | None = None         # None: the environment's ROS_DOMAIN_ID
     auth: str | None = None           # None: default_auth_mode()
     keystore: str = ""                # "": help_common.keystore.default_keystore_dir(name)
@@ -110,7 +112,7 @@ def fleet_from_dict(data: Any, source: str = "<fleet>") -> Fleet:
     """Check a parsed fleet file: known keys, unique valid robot ids, known robot parameters."""
     if not isinstance(data, dict):
         raise FleetError(f"{source}: a fleet file is a mapping with a 'robots' list")
-    unknown = set(data) - {"planner", "simulator", "per_robot_nodes", "defaults", "robots",
+    unknown = set(data) - {"planner", "simulator", "llm", "per_robot_nodes", "defaults", "robots",
                            "map_file", *SECURITY_KEYS}
     if unknown:
         raise FleetError(f"{source}: unknown keys {sorted(unknown)}")
@@ -142,16 +144,19 @@ def fleet_from_dict(data: Any, source: str = "<fleet>") -> Fleet:
                              f"{', '.join(sorted(PARAMETERS))}")
         robots.append({"id": robot_id, **params})
     sections = {}
-    for key in ("planner", "simulator"):
+    for key in ("planner", "simulator", "llm"):
         section = data.get(key) or {}
         if not isinstance(section, dict):
             raise FleetError(f"{source}: '{key}' must be a mapping")
+        if not isinstance(section.get("parameters") or {}, dict):
+            raise FleetError(f"{source}: '{key}.parameters' must be a mapping")
         sections[key] = section
     extra = data.get("per_robot_nodes") or []
     if not isinstance(extra, list) or not all(isinstance(e, dict) and "module" in e
                                               for e in extra):
         raise FleetError(f"{source}: 'per_robot_nodes' must be a list of {{module: ...}}")
-    fleet = Fleet(robots, sections["planner"], sections["simulator"], extra, source)
+    fleet = Fleet(robots, sections["planner"], sections["simulator"], extra, source,
+                  llm=sections["llm"])
     return _with_security(fleet, data, source)
 
 
@@ -232,7 +237,8 @@ def scenario_robots(fleet: Fleet) -> list[dict[str, Any]]:
 
 def llm_node_process(fleet: Fleet, *, python: str = sys.executable) -> ProcessSpec | None:
     """The fleet's one shared ``llm_node`` when any robot uses ``llm_backend: llm`` (its
-    model_path and llm_n_ctx come from the first such robot), else ``None``."""
+    model_path and llm_n_ctx come from the first such robot, the rest from the fleet file's
+    ``llm.parameters``), else ``None``."""
     users = [r for r in fleet.robots
              if str(r.get("llm_backend", PARAMETERS["llm_backend"][0])).strip().lower() == "llm"]
     if not users:
@@ -242,6 +248,7 @@ def llm_node_process(fleet: Fleet, *, python: str = sys.executable) -> ProcessSp
         params["model_path"] = str(users[0]["model_path"])
     if users[0].get("llm_n_ctx"):
         params["n_ctx"] = int(users[0]["llm_n_ctx"])
+    params.update(fleet.llm.get("parameters") or {})
     return ProcessSpec("llm_node", [python, "-m", LLM_MODULE, "--ros-args", "-r",
                                     f"__ns:=/{names.LLM_NAMESPACE}", *_param_args(params)], "llm")
 

@@ -137,6 +137,7 @@ def components(folder: Path, trials: dict[int, dict]) -> dict[str, Any]:
     stl = Counter()
     calls: dict[str, list[float]] = {"seconds": [], "queue_seconds": [], "model_seconds": []}
     llm_errors = Counter()
+    served_from = Counter()                  # llm_node's prefix_cache field: how each was served
     without_events = 0
     for record in trials.values():
         events = trial_events(folder, record["trial"])
@@ -166,6 +167,7 @@ def components(folder: Path, trials: dict[int, dict]) -> dict[str, Any]:
                 for key in calls:
                     if key in e:
                         calls[key].append(float(e[key]))
+                served_from[str(e.get("prefix_cache", "")) or "not llm_node"] += 1
                 if e.get("error"):
                     llm_errors[str(e["error"]).split(":")[0][:40]] += 1
         for offer in record["offers"]:
@@ -183,6 +185,7 @@ def components(folder: Path, trials: dict[int, dict]) -> dict[str, Any]:
     return {"trials": len(trials), "trials_without_events": without_events,
             "need_help": dict(need), "can_help": dict(can), "offer_stl": dict(stl),
             "llm_call_seconds": {k: _summary(v) for k, v in calls.items()},
+            "llm_served_from": dict(served_from),
             "llm_errors": dict(llm_errors)}
 
 
@@ -250,6 +253,12 @@ def markdown(comp: dict[str, Any], llm_s: dict, tpl_s: dict, seeds: int) -> str:
         lines += ["", "LLM calls: " + ", ".join(
             f"{k.replace('_', ' ')} median {v['median']} s (p95 {v['p95']} s, n={v['n']})"
             for k, v in secs.items() if v.get("n"))]
+    served = comp.get("llm_served_from") or {}
+    if served:
+        total = sum(served.values())
+        lines += ["", "How llm_node served them: " + ", ".join(
+            f"{k} {v}/{total}" for k, v in sorted(served.items(), key=lambda kv: -kv[1]))
+            + " (memo: an identical greedy request of another helper was already answered)"]
     return "\n".join(lines) + "\n"
 
 

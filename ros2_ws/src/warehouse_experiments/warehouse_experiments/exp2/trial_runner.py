@@ -86,7 +86,7 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def fleet_spec(n_forklifts: int, *, llm_backend: str, bidding_window: float,
-               horizon: int, map_file: str) -> dict[str, Any]:
+               horizon: int, map_file: str, llm_memo: int | None = None) -> dict[str, Any]:
     """The fleet file (warehouse_bringup.fleet format) of the experiment's processes."""
     robot_ids = [REQUESTER] + [f"forklift_{i}" for i in range(1, n_forklifts + 1)]
     robots = []
@@ -107,6 +107,7 @@ def fleet_spec(n_forklifts: int, *, llm_backend: str, bidding_window: float,
             "parameters": {"autostart": False, "camera_robots": [REQUESTER],
                            "map_file": map_file},
         },
+        "llm": {"parameters": {} if llm_memo is None else {"memo_entries": int(llm_memo)}},
         "per_robot_nodes": [],
         "defaults": {"strategy": "optimal", "llm_backend": llm_backend,
                      "bidding_window": bidding_window, "horizon": horizon},
@@ -165,7 +166,8 @@ class Experiment:
     def __init__(self, out_dir: Path, *, n_forklifts: int = 6, llm_backend: str = "template",
                  bidding_window: float = 5.0, horizon: int = 50, max_steps: int = 120,
                  record_bags: bool = True, domain_id: int | None = None,
-                 step_pause: float = 0.01, award_timeout: float | None = None) -> None:
+                 step_pause: float = 0.01, award_timeout: float | None = None,
+                 llm_memo: int | None = None) -> None:
         self.out_dir = out_dir = out_dir.resolve()   # the nodes run in other directories
         self.grid = GridMap.load(default_map_path())
         self.n_forklifts = n_forklifts
@@ -191,7 +193,8 @@ class Experiment:
         write_atomic(base_map, self.grid.to_yaml_text())
         fleet = fleet_launch.fleet_from_dict(
             fleet_spec(n_forklifts, llm_backend=llm_backend, bidding_window=bidding_window,
-                       horizon=horizon, map_file=str(base_map)), "experiment2")
+                       horizon=horizon, map_file=str(base_map), llm_memo=llm_memo),
+            "experiment2")
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED="1")
         # fleet security (issue #12): every process gets the auth mode and the keystore (made
         # once, in OUT/keys); the runner drives the simulator with the operator key
@@ -425,8 +428,7 @@ class Experiment:
                       names.robot_topic(REQUESTER, names.ACKS): helpers}
 
             def bag_listens() -> bool:
-                subs = node_recorder._subscriptions  # noqa: SLF001
-                return all(topic in subs and subs[topic].get_publisher_count() >= n
+                return all(node_recorder.matched_publishers(topic) >= n
                            for topic, n in wanted.items())
 
             self.client.wait_for(bag_listens, 20.0,
@@ -611,6 +613,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="planning horizon H (two random pnp jobs on this map can need "
                              "more than 50 steps)")
     parser.add_argument("--no-bags", action="store_true", help="do not record rosbags")
+    parser.add_argument("--llm-memo", type=int, default=None, metavar="N",
+                        help="llm_node's answer memo size (0 = every call served by the model; "
+                             "default: the node's)")
     args = parser.parse_args(argv)
     strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
     unknown = [s for s in strategies if s not in exp2.STRATEGIES]
@@ -646,7 +651,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if todo:
             experiment = Experiment(args.out, llm_backend=args.llm_backend,
                                     bidding_window=args.bidding_window, horizon=args.horizon,
-                                    max_steps=args.horizon + 40, record_bags=not args.no_bags)
+                                    max_steps=args.horizon + 40, record_bags=not args.no_bags,
+                                    llm_memo=args.llm_memo)
         bar = tqdm(todo, desc="trials", unit="trial")
         for seed in bar:
             spec = exp2.generate_trial(grid, seed, horizon=args.horizon)
