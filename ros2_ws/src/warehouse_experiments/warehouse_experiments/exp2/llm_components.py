@@ -258,7 +258,8 @@ def markdown(comp: dict[str, Any], llm_s: dict, tpl_s: dict, seeds: int) -> str:
         total = sum(served.values())
         lines += ["", "How llm_node served them: " + ", ".join(
             f"{k} {v}/{total}" for k, v in sorted(served.items(), key=lambda kv: -kv[1]))
-            + " (memo: an identical greedy request of another helper was already answered)"]
+            + " (memo: an identical greedy request, another helper's or an earlier trial's,"
+            " was already answered)"]
     return "\n".join(lines) + "\n"
 
 
