@@ -135,12 +135,21 @@ class _Worker:
         self.process = ctx.Process(target=_worker_main, args=(child,), daemon=True)
         self.process.start()
         child.close()
+        self._lock = threading.Lock()
+
+    def stop_process(self) -> None:
+        """Kill the process (not the pipe: a solving thread may be reading it)."""
+        with self._lock:
+            if self.process.is_alive():
+                self.process.kill()
+            self.process.join(timeout=5)
 
     def kill(self) -> None:
-        if self.process.is_alive():
-            self.process.kill()
-        self.process.join(timeout=5)
-        self.conn.close()
+        """Kill the process and close the pipe; safe to call twice, from two threads."""
+        self.stop_process()
+        with self._lock:
+            if not self.conn.closed:
+                self.conn.close()
 
 
 class SolverPool:
@@ -224,18 +233,25 @@ class SolverPool:
             return [w.process.pid for w in (*self._idle, *self._busy) if w.process.pid]
 
     def close(self) -> None:
-        """Stop every worker now (a busy one is killed, so Ctrl-C never waits for a solve)."""
+        """Stop every worker now (a busy one is killed, so Ctrl-C never waits for a solve).
+
+        A busy worker's pipe belongs to the thread solving on it: that thread sees the worker
+        die, answers its caller with an error and closes the pipe itself (``_give_back``);
+        closing it here as well raced that thread (EBADF from a double close).
+        """
         with self._cond:
             self._closed = True
-            workers = [*self._idle, *self._busy]
+            idle, busy = list(self._idle), list(self._busy)
             self._idle.clear()
             self._cond.notify_all()
-        for worker in workers:
+        for worker in idle:
             try:
                 worker.conn.send(None)
             except (OSError, BrokenPipeError):
                 pass
-        for worker in workers:
+        for worker in busy:
+            worker.stop_process()
+        for worker in idle:
             worker.process.join(timeout=2)
             worker.kill()
 

@@ -100,3 +100,26 @@ def test_oversized_requests_are_refused_without_a_solve(pool):
     assert "time_limit" in pool.solve(too_long)["message"]
     assert pool.replaced == 0
     assert pool.solve(_small_request())["status"] == "optimal"
+
+
+def test_close_during_a_solve_answers_it_and_stops_every_worker():
+    """Ctrl-C while a solve runs: close() neither raises nor waits for the solve, the solving
+    thread gets an error answer, and no worker process is left (a double close of the busy
+    worker's pipe once raised EBADF here and left the planner to be SIGKILLed)."""
+    p = SolverPool(size=2)
+    answers: list[dict] = []
+    solving = threading.Thread(target=lambda: answers.append(p.solve(_slow_request(60.0))))
+    solving.start()
+    try:
+        _wait(lambda: p._busy, 10, "the solve to take a worker")   # noqa: SLF001
+        processes = [w.process for w in (*p._idle, *p._busy)]      # noqa: SLF001
+        started = time.monotonic()
+        p.close()
+        solving.join(timeout=30)
+        assert time.monotonic() - started < 15.0
+    finally:
+        p.close()
+    assert not solving.is_alive()
+    assert answers and answers[0]["status"] == "error", answers
+    assert not any(proc.is_alive() for proc in processes)
+    assert p.solve(_small_request())["status"] == "error"          # closed: refused at once
