@@ -81,7 +81,9 @@ def test_help_is_executed_and_completed_over_dds(ros_env, ros_domain, tmp_path):
         client.wait_for(lambda: worlds and all(
             (c.x, c.y) != PALLET for c in worlds[-1].pallets), 60,
             "the pallet moved in /world/state")
-        assert client.robot_events("forklift_1", "help_completed")
+        # the event travels on another topic than the ack: it may arrive after the CLOSE
+        client.wait_for(lambda: client.robot_events("forklift_1", "help_completed"), 60,
+                        "forklift_1's help_completed event")
     finally:
         if client is not None:
             client.close()

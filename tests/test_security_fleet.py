@@ -460,12 +460,14 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
                                                          plan_revision=2**32 - 1)),
             (WorldState, names.WORLD_STATE, WorldState(step=1000)),
         ]
+        sent: list[tuple[object, object]] = []
         for msg_type, topic, msg in outsider:
             pub = node.create_publisher(msg_type, topic, STATE_QOS if msg_type in (
                 RobotState, WorldState) else PROTOCOL_QOS)
             wait_for(tn, predicate(f"a reader of {topic}", lambda p=pub: p.get_subscription_count()
                                    > 0), timeout=60, processes=procs)
             pub.publish(msg)
+            sent.append((pub, msg))
         # the genuine fleet: mobile_1 meets the pallet, asks, forklift_1 commits and clears.
         # The simulator starts paused and is resumed (signed, by the operator) once this
         # observer is matched with every robot's event stream: events are volatile.
@@ -495,19 +497,21 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
         assert not events.find(request_id="mobile_1-forged")
         assert all(r.plan_revision != 2**32 - 1 for w in worlds[-1:] for r in w.robots)
         # the forklift counted the outsider's messages ...
+        # (sent again each second until counted: a matched writer does not prove that the
+        # robot's reader has matched it yet, and a volatile message sent before that is lost;
+        # a second copy of an outsider's message is dropped like the first)
         wait_for(tn, predicate("forklift_1 dropped the unsigned and wrongly signed ones",
-                               lambda: {"unsigned", "wrong_signer"} <= set(
-                                   drops.get("forklift_1", {}).get("by_reason", {}))),
-                 timeout=30, processes=procs)
+                               _resending(sent, lambda: {"unsigned", "wrong_signer"} <= set(
+                                   drops.get("forklift_1", {}).get("by_reason", {})))),
+                 timeout=60, processes=procs)
         # ... and a replayed genuine request is rejected
         genuine = next(r for r in requests if r.auth.signer_id == "mobile_1")
         pub = node.create_publisher(HelpRequest, names.HELP_REQUESTS, PROTOCOL_QOS)
         wait_for(tn, predicate("readers of the replay", lambda: pub.get_subscription_count()
                                >= 2), timeout=30, processes=procs)
-        pub.publish(genuine)
-        wait_for(tn, predicate("forklift_1 dropped the replay", lambda: drops.get(
-            "forklift_1", {}).get("by_reason", {}).get("replay", 0) >= 1),
-                 timeout=30, processes=procs)
+        wait_for(tn, predicate("forklift_1 dropped the replay", _resending(
+            [(pub, genuine)], lambda: drops.get("forklift_1", {}).get("by_reason", {}).get(
+                "replay", 0) >= 1)), timeout=60, processes=procs)
         # the robot's unsigned reset service is off in enforce mode
         from std_srvs.srv import Trigger
 
@@ -524,3 +528,20 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
         tn.close()
         group.stop()
     group.assert_healthy()
+
+
+def _resending(sent, condition, period: float = 1.0):
+    """A predicate that publishes every (publisher, message) of ``sent`` again each ``period``
+    seconds until ``condition()`` holds (for messages whose first copy may be lost)."""
+    last = [time.monotonic()]
+
+    def check() -> bool:
+        if condition():
+            return True
+        if time.monotonic() - last[0] >= period:
+            last[0] = time.monotonic()
+            for pub, msg in sent:
+                pub.publish(msg)
+        return False
+
+    return check
