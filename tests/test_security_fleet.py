@@ -37,6 +37,7 @@ from warehouse_testing import (  # noqa: E402
     TestNode,
     predicate,
     publishers,
+    republishing,
     services,
     subscribers,
     wait_for,
@@ -155,16 +156,7 @@ class Harness:
         """Publish ``msg`` once a second until ``condition`` holds (a best-effort reader, such
         as the detector's world-state subscription, may miss a single copy)."""
         pub = self.tn.node.create_publisher(msg_type, topic, qos)
-        deadline = time.monotonic() + 90.0
-        while time.monotonic() < deadline:
-            if pub.get_subscription_count() > 0:
-                pub.publish(msg)
-            try:
-                self.wait(condition, timeout=1.0)
-                return
-            except Exception:  # noqa: BLE001 - not yet: publish again
-                continue
-        self.wait(condition, timeout=1.0)
+        self.wait(republishing(condition, [(pub, msg)]), timeout=90.0)
 
 
 def state(revision: int, cells: list[tuple[int, int]]) -> RobotState:
@@ -500,18 +492,20 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
         # (sent again each second until counted: a matched writer does not prove that the
         # robot's reader has matched it yet, and a volatile message sent before that is lost;
         # a second copy of an outsider's message is dropped like the first)
-        wait_for(tn, predicate("forklift_1 dropped the unsigned and wrongly signed ones",
-                               _resending(sent, lambda: {"unsigned", "wrong_signer"} <= set(
-                                   drops.get("forklift_1", {}).get("by_reason", {})))),
+        wait_for(tn, republishing(predicate(
+            "forklift_1 dropped the unsigned and wrongly signed ones",
+            lambda: {"unsigned", "wrong_signer"} <= set(
+                drops.get("forklift_1", {}).get("by_reason", {}))), sent),
                  timeout=60, processes=procs)
         # ... and a replayed genuine request is rejected
         genuine = next(r for r in requests if r.auth.signer_id == "mobile_1")
         pub = node.create_publisher(HelpRequest, names.HELP_REQUESTS, PROTOCOL_QOS)
         wait_for(tn, predicate("readers of the replay", lambda: pub.get_subscription_count()
                                >= 2), timeout=30, processes=procs)
-        wait_for(tn, predicate("forklift_1 dropped the replay", _resending(
-            [(pub, genuine)], lambda: drops.get("forklift_1", {}).get("by_reason", {}).get(
-                "replay", 0) >= 1)), timeout=60, processes=procs)
+        wait_for(tn, republishing(predicate(
+            "forklift_1 dropped the replay", lambda: drops.get("forklift_1", {}).get(
+                "by_reason", {}).get("replay", 0) >= 1), [(pub, genuine)]),
+                 timeout=60, processes=procs)
         # the robot's unsigned reset service is off in enforce mode
         from std_srvs.srv import Trigger
 
@@ -529,19 +523,3 @@ def test_fleet_resolves_conflict_and_ignores_outsiders(quiet_domain, tmp_path):
         group.stop()
     group.assert_healthy()
 
-
-def _resending(sent, condition, period: float = 1.0):
-    """A predicate that publishes every (publisher, message) of ``sent`` again each ``period``
-    seconds until ``condition()`` holds (for messages whose first copy may be lost)."""
-    last = [time.monotonic()]
-
-    def check() -> bool:
-        if condition():
-            return True
-        if time.monotonic() - last[0] >= period:
-            last[0] = time.monotonic()
-            for pub, msg in sent:
-                pub.publish(msg)
-        return False
-
-    return check

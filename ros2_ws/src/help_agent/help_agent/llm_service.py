@@ -231,7 +231,6 @@ class AnswerMemo:
     def __init__(self, max_entries: int = 256) -> None:
         self.max_entries = max_entries
         self._items: OrderedDict[MemoKey, Result] = OrderedDict()
-        self.hits = 0
 
     def __len__(self) -> int:
         return len(self._items)
@@ -250,7 +249,6 @@ class AnswerMemo:
         if found is None:
             return None
         self._items.move_to_end(key)
-        self.hits += 1
         return Result(OK, text=found.text, prompt_tokens=found.prompt_tokens,
                       completion_tokens=found.completion_tokens, prefix_cache="memo")
 
@@ -302,9 +300,8 @@ class LlmService:
             if not problem and self._stopping:
                 problem = "the service is shutting down"
             if not problem:
-                remembered = self.memo.get(request)
+                remembered = self._answer_from_memo(ticket, queued=0.0)
                 if remembered is not None:         # answered now: nothing to queue behind
-                    self.prefix_counts["memo"] += 1
                     remembered.queue_length = ticket.queue_length
                     self._finish(ticket, remembered)
                     return ticket
@@ -333,7 +330,7 @@ class LlmService:
                 "served": dict(self.counts),
                 "prefix_cache": {**self.prefix_counts, "entries": len(self.cache),
                                  "bytes": self.cache.bytes, "evictions": self.cache.evictions},
-                "memo": {"entries": len(self.memo), "hits": self.memo.hits},
+                "memo": {"entries": len(self.memo), "hits": self.prefix_counts["memo"]},
                 "grammars": len(self._grammars),
                 "tokens": dict(self.served_tokens),
                 "latency_s": _summary(lat),
@@ -351,6 +348,18 @@ class LlmService:
         self._thread.join(timeout)
 
     # ------------------------------------------------------------------ worker
+
+    def _answer_from_memo(self, ticket: Ticket, queued: float) -> Result | None:
+        """The remembered answer to an identical greedy request (counted), or ``None``.
+
+        Called with ``self._cond`` held: at submit, and again when a queued ticket's turn
+        comes (its twin may have finished while it waited).
+        """
+        remembered = self.memo.get(ticket.request)
+        if remembered is not None:
+            self.prefix_counts["memo"] += 1
+            remembered.queue_seconds = queued
+        return remembered
 
     def _finish(self, ticket: Ticket, result: Result) -> None:
         ticket.result = result
@@ -419,10 +428,8 @@ class LlmService:
                 f"deadline passed after {queued:.2f} s in the queue")
             return Result(TIMEOUT, error=why, queue_seconds=queued)
         with self._cond:
-            remembered = self.memo.get(req)     # an identical request finished while it waited
+            remembered = self._answer_from_memo(ticket, queued)
         if remembered is not None:
-            self.prefix_counts["memo"] += 1
-            remembered.queue_seconds = queued
             return remembered
         try:
             grammar = self._grammar(req.grammar) if req.grammar else None

@@ -23,6 +23,7 @@ from warehouse_testing import (
     matched,
     nodes,
     predicate,
+    republishing,
     strict,
     subscribers,
     wait_for,
@@ -121,6 +122,42 @@ def test_wait_for_lists_what_it_saw():
     assert "n reaches 3: n = 0" in str(err.value)
     values["n"] = 3
     assert wait_for(None, predicate("n reaches 3", lambda: values["n"] >= 3)) < 0.5
+
+
+class _CountingPublisher:
+    """A publisher stand-in: a reader is matched once ``readers`` is set; counts copies sent."""
+
+    def __init__(self) -> None:
+        self.readers = 0
+        self.sent: list[str] = []
+
+    def get_subscription_count(self) -> int:
+        return self.readers
+
+    def publish(self, msg: str) -> None:
+        self.sent.append(msg)
+
+
+def test_republishing_sends_again_until_the_condition_holds():
+    pub = _CountingPublisher()
+    received = {"n": 0}
+    cond = republishing(predicate("two copies arrived", lambda: received["n"] >= 2),
+                        [(pub, "hello")], period=0.0)
+    assert cond.check(None)[0] is False and pub.sent == []      # no reader yet: nothing sent
+    pub.readers = 1
+    for _ in range(3):
+        cond.check(None)
+    assert pub.sent == ["hello"] * 3
+    received["n"] = 2
+    assert cond.check(None)[0] is True and len(pub.sent) == 3  # holds: no further copy
+    idle = _CountingPublisher()
+    slow = republishing(predicate("never", lambda: False), [(idle, "x"), (pub, "y")],
+                        period=3600.0)
+    slow.check(None)
+    idle.readers = 1                  # a writer that matches late is not held back a period
+    slow.check(None)
+    slow.check(None)
+    assert idle.sent == ["x"] and pub.sent.count("y") == 1      # at most once per period
 
 
 def test_a_dead_process_fails_the_wait_at_once(tmp_path):

@@ -12,6 +12,7 @@ from warehouse_testing.readiness import (
     nodes,
     predicate,
     publishers,
+    republishing,
     services,
     subscribers,
     topics,
@@ -24,6 +25,6 @@ __all__ = [
     "CallbackError", "Condition", "DomainLease", "EventLog", "ManagedProcess", "NotReady",
     "ProcessGroup", "TestNode", "allocate", "assert_logs_clean", "assert_never", "domains",
     "is_strict", "matched", "nodes", "optional_dependency", "optional_file", "predicate",
-    "processes", "publishers", "readiness", "ros_env", "services", "strict", "subscribers",
-    "topics", "unavailable", "wait_for",
+    "processes", "publishers", "readiness", "republishing", "ros_env", "services", "strict",
+    "subscribers", "topics", "unavailable", "wait_for",
 ]

@@ -109,6 +109,30 @@ def predicate(what: str, fn: Callable[[], Any],
     return Condition(what, check)
 
 
+def republishing(condition: Condition, sent: Sequence[tuple[Any, Any]],
+                 period: float = 1.0) -> Condition:
+    """``condition``, while every (publisher, message) of ``sent`` is published again each
+    ``period`` seconds until it holds -- for a volatile or best-effort message whose first copy
+    may be lost (a matched writer does not prove that the reader has matched it too).
+
+    A message is only published once its writer has a matched reader; the first check
+    publishes at once.
+    """
+    last = [-float("inf")] * len(sent)          # when each message was last published
+
+    def check(node: Node | None) -> tuple[bool, str]:
+        ok, seen = condition.check(node)
+        if not ok:
+            now = time.monotonic()
+            for i, (pub, msg) in enumerate(sent):
+                if now - last[i] >= period and pub.get_subscription_count() > 0:
+                    last[i] = now
+                    pub.publish(msg)
+        return ok, seen
+
+    return Condition(f"{condition.what} (re-publishing {len(sent)} message(s))", check)
+
+
 class EventLog:
     """Every JSON event of some robots' ``/<robot>/help/events`` streams, for conditions.
 

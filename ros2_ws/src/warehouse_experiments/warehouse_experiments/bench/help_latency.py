@@ -105,8 +105,7 @@ def target_lines(backend: str, accept: Sequence[float]) -> list[str]:
 
 def run_round(client, helper_ids: list[str], conflict_id: str, timeout: float,
               cell: tuple[int, int] = X_C) -> dict:
-    client.reset_all()
-    time.sleep(0.5)
+    client.reset_all()              # returns once every robot reported 'ready'
     first_event = len(client.events)
     t0 = time.monotonic()
     client.raise_conflict(REQUESTER, conflict_id, cell)
@@ -315,7 +314,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     results: dict[str, list[dict]] = {}
     try:
         client.wait_for_robots(timeout=120)
-        time.sleep(2.0)
+        client.wait_for_wiring(timeout=120)
         for backend in backends:
             for robot in robots:
                 client.set_params(robot, llm_backend=backend)

@@ -76,19 +76,23 @@ class FleetClient:
         self._conflict_pubs = {}
         self._param_clients = {}
         self._reset_clients = {}
+        #: robot -> the client's readers of its volatile protocol and event topics
+        self._protocol_subs: dict[str, list[Any]] = {}
         for robot in self.robots:
-            n.create_subscription(HelpOffer, names.robot_topic(robot, names.OFFERS),
-                                  self._add(self.offers), PROTOCOL_QOS)
-            n.create_subscription(HelpAck, names.robot_topic(robot, names.ACKS),
-                                  self._add(self.acks), PROTOCOL_QOS)
-            n.create_subscription(HelpConfirmation,
-                                  names.robot_topic(robot, names.CONFIRMATIONS),
-                                  self._add(self.confirmations), PROTOCOL_QOS)
+            self._protocol_subs[robot] = [
+                n.create_subscription(HelpOffer, names.robot_topic(robot, names.OFFERS),
+                                      self._add(self.offers), PROTOCOL_QOS),
+                n.create_subscription(HelpAck, names.robot_topic(robot, names.ACKS),
+                                      self._add(self.acks), PROTOCOL_QOS),
+                n.create_subscription(HelpConfirmation,
+                                      names.robot_topic(robot, names.CONFIRMATIONS),
+                                      self._add(self.confirmations), PROTOCOL_QOS)]
             n.create_subscription(RobotState, names.robot_topic(robot, names.STATE),
                                   self._guarded(lambda m, r=robot: self._state(r, m)),
                                   STATE_QOS)
-            n.create_subscription(String, names.robot_topic(robot, names.EVENTS),
-                                  self._guarded(self._event), EVENTS_QOS)
+            self._protocol_subs[robot].append(
+                n.create_subscription(String, names.robot_topic(robot, names.EVENTS),
+                                      self._guarded(self._event), EVENTS_QOS))
             self._conflict_pubs[robot] = n.create_publisher(
                 Conflict, names.robot_topic(robot, names.CONFLICTS), CONFLICT_QOS)
             self._param_clients[robot] = n.create_client(
@@ -202,6 +206,20 @@ class FleetClient:
             return found >= set(self.robots)
 
         self.wait_for(listening, timeout, "every robot on /help/requests")
+
+    def wait_for_wiring(self, timeout: float = 60.0) -> None:
+        """Until the client's readers of every robot's offers, acks, confirmations and events
+        are matched with that robot's writers, and its conflict writers with the robots' readers.
+
+        Those topics are volatile: a message sent before its reader matched is lost, so a
+        driver that injects a conflict right after start-up waits for this first.
+        """
+        def wired() -> bool:
+            return all(sub.get_publisher_count() >= 1 for subs in self._protocol_subs.values()
+                       for sub in subs) and all(pub.get_subscription_count() >= 1
+                                                for pub in self._conflict_pubs.values())
+
+        self.wait_for(wired, timeout, "the client's protocol topics matched with every robot")
 
     def start_simulation(self, requester: str, timeout: float = 120.0) -> None:
         """Unpause a simulator that runs on its own, once this client hears every robot's
