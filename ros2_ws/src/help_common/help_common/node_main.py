@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 from collections.abc import Callable
 
 import rclpy
@@ -18,7 +19,12 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None,
     its message and exits with status 2. ``before_destroy`` runs on every exit path (stop
     worker threads and processes, say goodbye to peers); ``executor_factory`` chooses the
     executor (default: single-threaded).
+
+    A crash in native code (a segfault in a middleware or OpenCV call) prints every thread's
+    Python stack to stderr, so the node's log says where it died.
     """
+    if not faulthandler.is_enabled():
+        faulthandler.enable(all_threads=True)
     rclpy.init(args=args)
     node = None
     executor = None
