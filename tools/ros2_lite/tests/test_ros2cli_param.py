@@ -36,7 +36,7 @@ def test_list_all_nodes_waits_for_every_peer(ros2, fleet, start, ros_env) -> Non
     result = ros2('param', 'list')
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    assert f'{NODE}:' in lines and f'{NODE}_2:' in lines, result.stdout
+    assert f'{NODE}:' in lines and f'{NODE}_2:' in lines, (result.stdout, result.stderr)
     assert lines[lines.index(f'{NODE}:') + 1] == '  capacity'
     assert not any(line.startswith('/_ros2cli') for line in lines)
     # The same graph wait from the library: names it is told about end the wait at once,
