@@ -9,7 +9,14 @@ from pathlib import Path
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from warehouse_testing import ProcessGroup, TestNode, matched, predicate, wait_for
+from warehouse_testing import (
+    ProcessGroup,
+    TestNode,
+    matched,
+    predicate,
+    republishing,
+    wait_for,
+)
 
 PEER = Path(__file__).with_name("roundtrip_peer.py")
 _spec = importlib.util.spec_from_file_location("roundtrip_peer", PEER)
@@ -57,9 +64,11 @@ def test_message_round_trip(node, name):
     publisher = node.node.create_publisher(cls, f"/roundtrip/in/{name}", qos)
     sent = peer.fill(cls(), 5)
     wait_for(node, matched(publisher), matched(subscription), timeout=60)
-    publisher.publish(sent)
-    wait_for(node, predicate(f"the echo of {name}", lambda: bool(received)), timeout=60)
-    assert received[0] == sent
+    # sent again each second until echoed: our side being matched does not prove that the
+    # peer's reader and echo writer have matched us too (a volatile copy before that is lost)
+    wait_for(node, republishing(predicate(f"the echo of {name}", lambda: bool(received)),
+                                [(publisher, sent)]), timeout=60)
+    assert all(echo == sent for echo in received)
 
 
 def test_plan_path_service_round_trip(node):
