@@ -54,7 +54,6 @@ def fleet(ros_env, ros_domain, tmp_path_factory):
                  services("/planner/plan_path"), timeout=120, processes=list(group),
                  check=client.check)
         client.wait_for_robots(timeout=120)
-        client.wait_for_wiring(timeout=120)
         yield client, group
     finally:
         if client is not None:

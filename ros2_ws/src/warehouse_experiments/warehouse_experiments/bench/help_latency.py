@@ -314,7 +314,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     results: dict[str, list[dict]] = {}
     try:
         client.wait_for_robots(timeout=120)
-        client.wait_for_wiring(timeout=120)
         for backend in backends:
             for robot in robots:
                 client.set_params(robot, llm_backend=backend)

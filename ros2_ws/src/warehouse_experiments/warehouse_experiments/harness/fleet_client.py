@@ -194,53 +194,71 @@ class FleetClient:
         self.check()
         raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
 
-    def wait_for_robots(self, timeout: float = 60.0) -> None:
-        """Until every robot published its state and listens to the request broadcast."""
-        self.wait_for(lambda: set(self.states) >= set(self.robots), timeout,
-                      "every robot's state")
+    def unwired(self) -> list[str]:
+        """What of the fleet's wiring to this client is not matched yet (empty: all of it).
 
-        def listening() -> bool:
-            infos = self.node.get_subscriptions_info_by_topic(names.HELP_REQUESTS)
-            found = {i.node_namespace.strip("/") for i in infos
+        One readiness check for every driver: each robot's node subscribes to the request
+        broadcast, each of the client's readers of a robot's offers, acks, confirmations,
+        events and state is matched with that robot's writer, and each conflict writer with
+        the robot's reader. The protocol topics are volatile: a message sent before its reader
+        matched is lost, so a driver that injects a conflict right after start-up waits here.
+
+        Matched is counted on the client's side only: DDS matches each side on its own, so
+        the robot's reader of a conflict may match the client's writer a moment after the
+        client's writer matched it. A driver that cannot afford to lose one first copy sends
+        it again until its effect is seen (warehouse_testing.republishing).
+        """
+        gaps: list[str] = []
+        infos = self.node.get_subscriptions_info_by_topic(names.HELP_REQUESTS)
+        listening = {i.node_namespace.strip("/") for i in infos
                      if i.node_name == names.ROBOT_NODE_NAME}
-            return found >= set(self.robots)
-
-        self.wait_for(listening, timeout, "every robot on /help/requests")
+        gaps += [f"{r} not subscribed to {names.HELP_REQUESTS}" for r in self.robots
+                 if r not in listening]
+        for robot in self.robots:
+            gaps += [f"no writer on {sub.topic_name}" for sub in self._protocol_subs[robot]
+                     if sub.get_publisher_count() < 1]
+            pub = self._conflict_pubs[robot]
+            if pub.get_subscription_count() < 1:
+                gaps.append(f"no reader of {pub.topic_name}")
+        return gaps
 
     def wait_for_wiring(self, timeout: float = 60.0) -> None:
-        """Until the client's readers of every robot's offers, acks, confirmations and events
-        are matched with that robot's writers, and its conflict writers with the robots' readers.
+        """Until unwired() is empty; the timeout names what is still missing."""
+        gaps: list[str] = []
 
-        Those topics are volatile: a message sent before its reader matched is lost, so a
-        driver that injects a conflict right after start-up waits for this first.
-        """
         def wired() -> bool:
-            return all(sub.get_publisher_count() >= 1 for subs in self._protocol_subs.values()
-                       for sub in subs) and all(pub.get_subscription_count() >= 1
-                                                for pub in self._conflict_pubs.values())
+            gaps[:] = self.unwired()
+            return not gaps
 
-        self.wait_for(wired, timeout, "the client's protocol topics matched with every robot")
+        try:
+            self.wait_for(wired, timeout, "the fleet's topics matched with the client")
+        except TimeoutError as err:
+            raise TimeoutError(f"{err}; still missing: {'; '.join(gaps)}") from None
+
+    def wait_for_robots(self, timeout: float = 60.0) -> None:
+        """Until every robot published its state and the fleet is wired (wait_for_wiring)."""
+        deadline = time.monotonic() + timeout
+        self.wait_for(lambda: set(self.states) >= set(self.robots), timeout,
+                      "every robot's state")
+        self.wait_for_wiring(max(0.0, deadline - time.monotonic()))
 
     def start_simulation(self, requester: str, timeout: float = 120.0) -> None:
-        """Unpause a simulator that runs on its own, once this client hears every robot's
-        events and state and the helpers' inbox to ``requester`` exists.
+        """Unpause a simulator that runs on its own, once the fleet is wired to this client
+        (wait_for_wiring: ``requester``'s acks and every robot's events and inboxes) and the
+        simulator's pause service is up.
 
         The protocol topics are volatile: an observer matched after a round has begun would
         miss it. Fleets whose simulator steps by itself start it paused for this.
         """
         from std_srvs.srv import SetBool
 
+        if requester not in self.robots:
+            raise ValueError(f"{requester!r} is not one of the client's robots {self.robots}")
+        deadline = time.monotonic() + timeout
         pause = self.node.create_client(SetBool, names.SIM_PAUSE)
-        node = self.node
-
-        def heard() -> bool:
-            return pause.service_is_ready() and all(
-                node.count_publishers(names.robot_topic(r, names.EVENTS)) >= 1
-                and node.count_publishers(names.robot_topic(r, names.STATE)) >= 1
-                for r in self.robots
-            ) and node.count_publishers(names.robot_topic(requester, names.ACKS)) >= 1
-
-        self.wait_for(heard, timeout, "the fleet's publishers and the simulator's pause service")
+        self.wait_for_wiring(timeout)
+        self.wait_for(pause.service_is_ready, max(0.0, deadline - time.monotonic()),
+                      "the simulator's pause service")
         self.call(pause, SetBool.Request(data=False), timeout=20)
 
     def call(self, client, request, timeout: float = 20.0):
