@@ -46,6 +46,7 @@ from help_msgs.srv import PlanPath  # noqa: E402
 from stl_planner import planner as stl_plan  # noqa: E402
 from stl_planner.gridmap import GridMap, default_map_path  # noqa: E402
 from warehouse_experiments.harness.fleet_client import FleetClient  # noqa: E402
+from warehouse_testing import predicate, republishing  # noqa: E402
 
 X_C = (7, 4)
 HORIZON = 35
@@ -101,14 +102,19 @@ class Fleet:
         return [r for r in ROBOTS if self.procs[r].poll() is None]
 
     def faults(self, robot: str, **values) -> None:
-        """Inject test faults into ``robot`` and wait until it reports them."""
+        """Inject test faults into ``robot`` and wait until it reports them.
+
+        The fault topic is volatile and our writer's match does not prove the robot's reader
+        matched it back, so the faults are sent again each second until the robot reports
+        them (setting a fault twice is the same as once).
+        """
         obs = self.obs
         before = len(obs.robot_events(robot, "test_faults"))
-        pub = self.fault_pubs[robot]
-        obs.wait_for(lambda: pub.get_subscription_count() > 0, 20, f"{robot}'s fault topic")
-        pub.publish(String(data=json.dumps(values)))
-        obs.wait_for(lambda: len(obs.robot_events(robot, "test_faults")) > before, 10,
-                     f"{robot} to apply {values}")
+        applied = republishing(
+            predicate(f"{robot} to apply {values}",
+                      lambda: len(obs.robot_events(robot, "test_faults")) > before),
+            [(self.fault_pubs[robot], String(data=json.dumps(values)))])
+        obs.wait_for(lambda: applied.check(None)[0], 30, applied.what)
 
     def reset_live(self) -> None:
         """``reset_all`` restricted to the robots still running."""

@@ -221,10 +221,11 @@ def test_graph_conditions_and_callback_errors(ros_domain):
                 raise ValueError("callback bug")
             got.append(msg.data)
 
-        lis.node.create_subscription(String, "/wt/chatter", on_msg, 10)
+        sub = lis.node.create_subscription(String, "/wt/chatter", on_msg, 10)
         pub = talker.node.create_publisher(String, "/wt/chatter", 10)
+        # matched on both sides (DDS matches each side on its own): one copy then arrives
         wait_for(talker, nodes("/listener", "/talker_side"), subscribers("/wt/chatter"),
-                 matched(pub), timeout=30)
+                 matched(pub), matched(sub), timeout=30)
         pub.publish(String(data="hello"))
         took = wait_for(lis, predicate("hello arrived", lambda: got == ["hello"]), timeout=30)
         assert_never(lis, predicate("a second message", lambda: len(got) > 1),
