@@ -198,9 +198,9 @@ class FleetClient:
         """What of the fleet's wiring to this client is not matched yet (empty: all of it).
 
         One readiness check for every driver: each robot's node subscribes to the request
-        broadcast, each of the client's readers of a robot's offers, acks, confirmations,
-        events and state is matched with that robot's writer, and each conflict writer with
-        the robot's reader. The protocol topics are volatile: a message sent before its reader
+        broadcast, each of the client's readers of a robot's offers, acks, confirmations and
+        events is matched with that robot's writer, and each conflict writer with the
+        robot's reader (states are latched: wait_for_robots waits for them). The protocol topics are volatile: a message sent before its reader
         matched is lost, so a driver that injects a conflict right after start-up waits here.
 
         Matched is counted on the client's side only: DDS matches each side on its own, so
