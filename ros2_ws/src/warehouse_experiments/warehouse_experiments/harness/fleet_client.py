@@ -200,8 +200,9 @@ class FleetClient:
         One readiness check for every driver: each robot's node subscribes to the request
         broadcast, each of the client's readers of a robot's offers, acks, confirmations and
         events is matched with that robot's writer, and each conflict writer with the
-        robot's reader (states are latched: wait_for_robots waits for them). The protocol topics are volatile: a message sent before its reader
-        matched is lost, so a driver that injects a conflict right after start-up waits here.
+        robot's reader (states are latched: wait_for_robots waits for them). The protocol
+        topics are volatile: a message sent before its reader matched is lost, so a driver
+        that injects a conflict right after start-up waits here.
 
         Matched is counted on the client's side only: DDS matches each side on its own, so
         the robot's reader of a conflict may match the client's writer a moment after the
