@@ -2,8 +2,8 @@
 
 The PyPI Fast DDS has no DDS Security, so any process on the domain can publish anything. Every
 protocol and state message therefore carries a ``help_msgs/Auth`` block: the signer's key id
-and key version, a per-signer counter, a wall-clock timestamp and an Ed25519 signature over the
-message's *canonical bytes*::
+and key version, the signing process's random *epoch*, a counter, a wall-clock timestamp and an
+Ed25519 signature over the message's *canonical bytes* (which include the epoch)::
 
     DOMAIN_TAG | type name | 0 | resolved topic | 0 | encode(message without auth.signature)
 
@@ -20,15 +20,35 @@ another). A receiver accepts a message only when
   simulator for world state, a robot's own detector for its conflicts: the caller says who);
 * the registry has that signer's key version and the signature checks;
 * the timestamp lies within ``max_age_s`` in the past and ``max_skew_s`` in the future;
-* the counter is fresh for that signer on that topic: above the highest one seen, or an unseen
-  one within the last ``window`` values (messages of one writer can be reordered only in
-  small steps; a replayed one has been seen).
+* the counter is fresh for that signer, topic and epoch: above the highest one seen, or an
+  unseen one within the last ``window`` values (messages of one writer can be reordered only
+  in small steps; a replayed one has been seen).
+
+Epochs (issue #27): every :class:`Signer` draws a random 64-bit epoch, so two processes that
+sign as one key id (the trial runner and a hand-typed ``help-keys sign``, two copies of a
+robot) each have their own counter sequence; before, the later one's higher counters made the
+earlier one's messages ``replay`` for good. The verifier's epoch state is bounded:
+
+* an epoch whose newest message is older than ``max_age_s + max_skew_s`` is forgotten when the
+  next new epoch of that signer and topic arrives: all its messages are ``stale`` by then;
+* at most :data:`MAX_EPOCHS` epochs per (signer, topic) are kept. A new epoch beyond that
+  evicts the one with the oldest newest message, and the slot keeps that message's timestamp
+  as a *floor*: an epoch first seen after the eviction must be signed after the floor. Every
+  message of the evicted epoch is no newer than its newest one, so a replay of it is still
+  refused (``replay``) although it lies inside the timestamp window. The evicted process
+  itself goes on (its next message is newer than the floor); the costs are that its messages
+  reordered around the eviction are lost, and that a new process whose clock is behind the
+  floor is refused until its clock passes it (seconds, with clocks inside the skew window).
+
+Only genuine signers (the signature is checked before any state changes) create epochs, so
+forgeries cannot evict anything.
 
 Plain Python, no node: ``secure_io`` wraps it for publishers and subscriptions.
 """
 
 from __future__ import annotations
 
+import secrets
 import struct
 import threading
 import time
@@ -56,6 +76,9 @@ _DETECTOR_SUFFIX = ".detector"
 #: Why a message was dropped (the keys of the drop counters).
 REASONS = ("unsigned", "wrong_signer", "unknown_signer", "stale", "future", "bad_signature",
            "replay", "malformed")
+#: Live epochs a Verifier keeps per (signer, topic): far more processes than ever sign as one id
+#: within one timestamp window (a robot, its restarts, a few operator tools).
+MAX_EPOCHS = 16
 
 
 def detector_id(robot_id: str) -> str:
@@ -63,8 +86,16 @@ def detector_id(robot_id: str) -> str:
     return f"{robot_id}{_DETECTOR_SUFFIX}"
 
 
-def check_mode(mode: str) -> str:
-    """A valid auth mode, lower-cased; ValueError otherwise."""
+def check_mode(mode: object) -> str:
+    """A valid auth mode, lower-cased; ValueError otherwise.
+
+    YAML 1.1 (PyYAML, ROS parameter files) reads an unquoted ``off`` as the boolean false:
+    that is taken as ``off``. True (``on``, ``yes``, ``true``) names no mode and is refused."""
+    if mode is False:
+        return "off"
+    if mode is True:
+        raise ValueError(f"auth mode true is not a mode: use {', '.join(AUTH_MODES)} "
+                         f"(YAML reads unquoted on/yes/true as true)")
     value = str(mode).strip().lower()
     if value not in AUTH_MODES:
         raise ValueError(f"auth mode must be one of {', '.join(AUTH_MODES)}, got {mode!r}")
@@ -185,16 +216,17 @@ def canonical_bytes(msg, topic: str) -> bytes:
 class Signer:
     """Signs messages as one key id. Thread-safe.
 
-    The counter starts at the wall clock in nanoseconds and counts up by one per message, so a
-    restarted signer continues above everything it sent before (it would have to send more
-    than one message per nanosecond of downtime to catch up with itself) without a counter
-    file to keep safe.
+    Each instance draws a random 64-bit ``epoch`` (``secrets``): receivers keep counters per
+    (signer, topic, epoch), so another process signing as the same id -- or this one after a
+    restart -- never makes this one's messages look replayed. The counter counts up by one per
+    message from the wall clock in nanoseconds (unique across restarts in logs and bags).
     """
 
     def __init__(self, signer_id: str, private_key: Ed25519PrivateKey, key_version: int = 1,
-                 clock: Callable[[], int] = time.time_ns) -> None:
+                 clock: Callable[[], int] = time.time_ns, epoch: int | None = None) -> None:
         self.signer_id = signer_id
         self.key_version = int(key_version)
+        self.epoch = secrets.randbits(64) if epoch is None else int(epoch) & (2**64 - 1)
         self._key = private_key
         self._clock = clock
         self._lock = threading.Lock()
@@ -214,6 +246,7 @@ class Signer:
         auth = msg.auth
         auth.signer_id = self.signer_id
         auth.key_version = self.key_version
+        auth.epoch = self.epoch
         auth.counter = self.next_counter()
         auth.stamp_ns = int(self._clock())
         auth.signature = []
@@ -258,28 +291,45 @@ class Verdict:
 
 @dataclass
 class _Freshness:
+    """Counters of one (signer, topic, epoch)."""
+
+    floor_ns: int                 # its messages must be signed after this (see _Slot)
     highest: int = -1
     seen: set[int] = field(default_factory=set)
+    newest_ns: int = 0            # timestamp of its newest accepted message
+
+
+@dataclass
+class _Slot:
+    """Epochs of one (signer, topic). ``floor_ns``: the newest timestamp of any epoch evicted
+    while its messages were still inside the timestamp window (none: -2**63)."""
+
+    epochs: dict[int, _Freshness] = field(default_factory=dict)
+    floor_ns: int = -(2**63)
 
 
 class Verifier:
-    """Checks signed messages against a registry and remembers counters per (signer, topic).
+    """Checks signed messages against a registry; remembers counters per (signer, topic, epoch).
 
-    Counter state is updated only after the signature checked, so forged messages cannot push a
-    signer's counter ahead and lock the genuine one out. Thread-safe.
+    Counter and epoch state is updated only after the signature checked, so forged messages
+    cannot push a signer's counter ahead, lock the genuine one out or evict its epoch. Epoch
+    state is bounded (module docstring: expiry after the timestamp window, at most MAX_EPOCHS
+    per signer and topic, eviction floor). Thread-safe.
     """
 
     def __init__(self, registry: Registry, *, max_age_s: float = 30.0, max_skew_s: float = 5.0,
                  window: int = 1024, clock: Callable[[], int] = time.time_ns,
-                 refresh: Callable[[], None] | None = None) -> None:
+                 refresh: Callable[[], None] | None = None,
+                 max_epochs: int = MAX_EPOCHS) -> None:
         self.registry = registry
         self.max_age_ns = int(max_age_s * 1e9)
         self.max_skew_ns = int(max_skew_s * 1e9)
         self.window = max(0, int(window))
+        self.max_epochs = max(1, int(max_epochs))
         self._clock = clock
         self._refresh = refresh
         self._lock = threading.Lock()
-        self._fresh: dict[tuple[str, str], _Freshness] = {}
+        self._slots: dict[tuple[str, str], _Slot] = {}
 
     def verify(self, msg, topic: str, allowed: str | Collection[str] | None) -> Verdict:
         """Check ``msg`` as received on ``topic``; ``allowed``: the signer id(s) it may come
@@ -289,6 +339,7 @@ class Verifier:
             signer = str(auth.signer_id)
             signature = bytes(auth.signature)
             counter, stamp, version = int(auth.counter), int(auth.stamp_ns), int(auth.key_version)
+            epoch = int(auth.epoch)
         except (AttributeError, TypeError, ValueError) as exc:
             return Verdict(False, "malformed", detail=str(exc))
         if not signer or not signature:
@@ -310,29 +361,58 @@ class Verifier:
             return Verdict(False, "future", signer, f"{(stamp - now) / 1e9:.1f} s ahead")
         if stamp < now - self.max_age_ns:
             return Verdict(False, "stale", signer, f"{(now - stamp) / 1e9:.1f} s old")
-        slot = (signer, topic)
-        with self._lock:
-            if not self._is_fresh(self._fresh.get(slot), counter):
-                return Verdict(False, "replay", signer, f"counter {counter}")
+        slot_key = (signer, topic)
+        with self._lock:      # cheap refusal of replays before the signature check
+            why = self._stale_reason(self._slots.get(slot_key), epoch, counter, stamp)
+        if why:
+            return Verdict(False, "replay", signer, why)
         try:
             key.verify(signature, canonical_bytes(msg, topic))
         except InvalidSignature:
             return Verdict(False, "bad_signature", signer)
         with self._lock:
-            state = self._fresh.setdefault(slot, _Freshness())
-            if not self._is_fresh(state, counter):   # a concurrent copy won the race
-                return Verdict(False, "replay", signer, f"counter {counter}")
-            self._remember(state, counter)
+            slot = self._slots.setdefault(slot_key, _Slot())
+            why = self._stale_reason(slot, epoch, counter, stamp)   # a concurrent copy won?
+            if why:
+                return Verdict(False, "replay", signer, why)
+            self._remember(slot, epoch, counter, stamp, now)
         return Verdict(True, "ok", signer)
 
-    def _is_fresh(self, state: _Freshness | None, counter: int) -> bool:
-        if state is None or counter > state.highest:
-            return True
-        return counter > state.highest - self.window and counter not in state.seen
+    def epochs(self, signer: str, topic: str) -> list[int]:
+        """The epochs kept for (signer, topic), oldest newest message first (tests, logs)."""
+        with self._lock:
+            slot = self._slots.get((signer, topic))
+            if slot is None:
+                return []
+            return sorted(slot.epochs, key=lambda e: slot.epochs[e].newest_ns)
 
-    def _remember(self, state: _Freshness, counter: int) -> None:
+    def _stale_reason(self, slot: _Slot | None, epoch: int, counter: int, stamp: int) -> str:
+        """Why (epoch, counter, stamp) is not fresh in ``slot``; "" when it is."""
+        if slot is None:
+            return ""
+        state = slot.epochs.get(epoch)
+        floor = state.floor_ns if state is not None else slot.floor_ns
+        if stamp <= floor:
+            return f"epoch {epoch:#x}: signed before an evicted epoch's newest message"
+        if state is None or counter > state.highest:
+            return ""
+        if counter > state.highest - self.window and counter not in state.seen:
+            return ""
+        return f"counter {counter} of epoch {epoch:#x}"
+
+    def _remember(self, slot: _Slot, epoch: int, counter: int, stamp: int, now: int) -> None:
+        state = slot.epochs.get(epoch)
+        if state is None:
+            horizon = now - self.max_age_ns - self.max_skew_ns
+            for old in [e for e, s in slot.epochs.items() if s.newest_ns < horizon]:
+                del slot.epochs[old]          # all its messages are stale by now
+            if len(slot.epochs) >= self.max_epochs:
+                oldest = min(slot.epochs, key=lambda e: slot.epochs[e].newest_ns)
+                slot.floor_ns = max(slot.floor_ns, slot.epochs.pop(oldest).newest_ns)
+            state = slot.epochs[epoch] = _Freshness(floor_ns=slot.floor_ns)
         state.seen.add(counter)
         state.highest = max(state.highest, counter)
+        state.newest_ns = max(state.newest_ns, stamp)
         if len(state.seen) > 2 * self.window + 8:   # counters below the window need no memory
             floor = state.highest - self.window
             state.seen = {c for c in state.seen if c > floor}

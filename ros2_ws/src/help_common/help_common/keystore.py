@@ -7,10 +7,27 @@ runner do so for a fleet that has none)::
       registry.json           public keys: {"keys": {id: {version: base64 raw key}}}
       private/                0700
         <id>.v<version>.pem   0600, PKCS#8, one per key version the owner holds
+      views/                  0700
+        <id>/                 0700, the keystore *view* of the process that signs as <id>
+          registry.json       symlink to ../../registry.json
+          private/            0700
+            <id>.v<n>.pem     0600, copies of <id>'s private keys, no other id's
 
-Private keys are written atomically with mode 0600 and refused when another user owns them or
-the group or others may read them; the registry is refused when others may write it. A key id
-is a robot id, ``<robot>.detector``, ``warehouse_sim``, ``planner`` or ``operator``.
+The keystore folder, ``private/`` and every private key must be owner-only: a folder with any
+group or other bit (0755, 0777, 0750) or a key file that others may read is refused with its
+mode and the ``chmod`` that fixes it, and so is a file another user owns; the registry is
+refused when others may write it. A key id is a robot id, ``<robot>.detector``,
+``warehouse_sim``, ``planner`` or ``operator``.
+
+Views (issue #27): every process of a fleet runs as the same user, so the fleet launcher gives
+each one a view (:meth:`Keystore.view`) instead of the whole keystore: a keystore of its own
+with the public registry and only its own id's private keys. A process that a bug or a bad
+parameter talks into signing as another id then finds no key for it, and the operator's key
+stays in the main keystore only. (It is no boundary against code running as that user, which
+can read the main keystore as well.) A view's registry is a symlink to the main registry, so
+verifiers in a view follow rotations (the symlink resolves to each newly written file, and
+its mtime is the main file's); ``rotate`` and ``retire`` update the private keys of existing
+views too.
 
 Rotation: ``rotate ID`` adds version n+1 (the old one stays valid, so receivers that reload the
 registry accept both while the fleet restarts onto the new key), ``retire ID VERSION`` removes
@@ -27,6 +44,7 @@ import base64
 import json
 import os
 import re
+import shutil
 import stat
 import sys
 import tempfile
@@ -45,6 +63,7 @@ from help_common import auth
 
 REGISTRY_FILE = "registry.json"
 PRIVATE_DIR = "private"
+VIEWS_DIR = "views"
 FORMAT = "warehouse-help-keys/1"
 _KEY_ID = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}(\.detector)?")
 _KEY_FILE = re.compile(r"(?P<id>.+)\.v(?P<version>\d+)\.pem")
@@ -101,9 +120,11 @@ def _check_owner_only(path: Path, what: str, forbidden: int = 0o077) -> os.stat_
     if st.st_uid != os.geteuid():
         raise KeystoreError(f"{what} {path} belongs to uid {st.st_uid}, not to this user")
     if st.st_mode & forbidden:
+        who = "others may write it" if forbidden == 0o022 else "group or others may use it"
+        fix = "644" if forbidden == 0o022 else "700" if stat.S_ISDIR(st.st_mode) else "600"
         raise KeystoreError(
-            f"{what} {path} has mode {stat.filemode(st.st_mode)}; refusing it "
-            f"(chmod {'700' if path.is_dir() else '600'} {path})")
+            f"{what} {path} has mode {stat.filemode(st.st_mode)} "
+            f"({stat.S_IMODE(st.st_mode):04o}): {who}; refusing it (chmod {fix} {path})")
     return st
 
 
@@ -128,6 +149,7 @@ class Keystore:
         store = cls(root)
         ids = [check_key_id(k) for k in key_ids]
         store.root.mkdir(mode=0o700, parents=True, exist_ok=True)
+        _check_owner_only(store.root, "keystore folder")
         store.private_dir.mkdir(mode=0o700, exist_ok=True)
         _check_owner_only(store.private_dir, "private key folder")
         registry = store._read_registry_data() if store.registry_path.exists() else {}
@@ -158,6 +180,7 @@ class Keystore:
             versions[str(version)] = self._new_private(key_id, version)
             registry[key_id] = versions
             self._write_registry_data(registry)
+            self._sync_view(key_id)
         return version
 
     def retire(self, key_id: str, version: int) -> None:
@@ -173,9 +196,11 @@ class Keystore:
             del versions[str(version)]
             self._write_registry_data(registry)
             (self.private_dir / f"{key_id}.v{version}.pem").unlink(missing_ok=True)
+            self._sync_view(key_id)
 
     # ------------------------------------------------------------------ registry
     def _read_registry_data(self) -> dict[str, dict[str, str]]:
+        _check_owner_only(self.root, "keystore folder")
         _check_owner_only(self.registry_path, "key registry", forbidden=0o022)
         try:
             data = json.loads(self.registry_path.read_text(encoding="utf-8"))
@@ -188,6 +213,9 @@ class Keystore:
                 for k, vs in keys.items()}
 
     def _write_registry_data(self, registry: dict[str, dict[str, str]]) -> None:
+        if self.registry_path.is_symlink():
+            raise KeystoreError(f"{self.root} is a keystore view: create, rotate and retire "
+                                f"keys in the main keystore (its views follow)")
         body = {"format": FORMAT, "keys": {k: registry[k] for k in sorted(registry)}}
         _atomic_write(self.registry_path, (json.dumps(body, indent=1) + "\n").encode(), 0o644)
 
@@ -261,6 +289,78 @@ class Keystore:
         if _public_b64(key.public_key()) != _public_b64(registry.key(key_id, version)):
             raise KeystoreError(f"{path} does not match the registry's {key_id} v{version}")
         return auth.Signer(key_id, key, version)
+
+    # ------------------------------------------------------------------ views
+    @property
+    def views_dir(self) -> Path:
+        return self.root / VIEWS_DIR
+
+    def view_path(self, key_id: str) -> Path:
+        return self.views_dir / check_key_id(key_id)
+
+    def view(self, key_id: str) -> Keystore:
+        """The view of ``key_id`` (module docstring), created or brought up to date: a
+        keystore with the main registry (symlink) and only ``key_id``'s private keys.
+
+        A new view is assembled in a temporary folder and renamed into place, so a process
+        never finds half a view; an existing one is updated file by file (each atomically)."""
+        check_key_id(key_id)
+        _check_owner_only(self.root, "keystore folder")
+        _check_owner_only(self.private_dir, "private key folder")
+        with self._lock:
+            if not self.versions(key_id):
+                raise KeystoreError(f"no private key of {key_id!r} in {self.private_dir}")
+            self.views_dir.mkdir(mode=0o700, exist_ok=True)
+            _check_owner_only(self.views_dir, "keystore views folder")
+            target = self.view_path(key_id)
+            if not target.exists():
+                tmp = Path(tempfile.mkdtemp(dir=self.views_dir, prefix=f".{key_id}."))
+                try:
+                    (tmp / PRIVATE_DIR).mkdir(mode=0o700)
+                    os.symlink(Path("..") / ".." / REGISTRY_FILE, tmp / REGISTRY_FILE)
+                    self._copy_keys(key_id, tmp / PRIVATE_DIR)
+                    os.rename(tmp, target)
+                except FileExistsError:
+                    pass                                  # a concurrent launcher made it
+                except OSError as exc:
+                    if not target.exists():
+                        raise KeystoreError(f"cannot create the view {target}: {exc}") from None
+                finally:
+                    shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                self._sync_view(key_id)
+        view = Keystore(target)
+        _check_owner_only(view.root, "keystore view")
+        _check_owner_only(view.private_dir, "private key folder")
+        return view
+
+    def _sync_view(self, key_id: str) -> None:
+        """Bring an existing view's private keys in line with the main keystore's."""
+        target = self.view_path(key_id)
+        if not target.is_dir():
+            return
+        link = target / REGISTRY_FILE
+        if not link.is_symlink():
+            tmp = target / f".{REGISTRY_FILE}.link"
+            tmp.unlink(missing_ok=True)
+            os.symlink(Path("..") / ".." / REGISTRY_FILE, tmp)
+            os.replace(tmp, link)
+        (target / PRIVATE_DIR).mkdir(mode=0o700, exist_ok=True)
+        self._copy_keys(key_id, target / PRIVATE_DIR)
+
+    def _copy_keys(self, key_id: str, folder: Path) -> None:
+        """Make ``folder`` hold exactly ``key_id``'s private keys of the main keystore."""
+        wanted = {f"{key_id}.v{v}.pem" for v in self.versions(key_id)}
+        for name in sorted(wanted):
+            source = self.private_dir / name
+            _check_owner_only(source, "private key")
+            data = source.read_bytes()
+            dest = folder / name
+            if not dest.exists() or dest.read_bytes() != data:
+                _atomic_write(dest, data, 0o600)
+        for path in folder.iterdir():
+            if path.name not in wanted and not path.name.startswith("."):
+                path.unlink(missing_ok=True)
 
 
 # ---------------------------------------------------------------------- command line

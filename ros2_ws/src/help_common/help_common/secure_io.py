@@ -144,12 +144,14 @@ def auth_from_node(node, signer_id: str | None) -> AuthContext:
     environment) and load the node's keys. Raises SystemExit with the reason when the keys
     are unusable (a node must not run unprotected when it was told to enforce)."""
     read_only = ParameterDescriptor(read_only=True)
+    # dynamic typing: ``-p auth_mode:=off`` arrives as the boolean false (check_mode: off)
     mode = node.declare_parameter("auth_mode", os.environ.get(ENV_MODE) or "off",
-                                  read_only).value
+                                  ParameterDescriptor(read_only=True, dynamic_typing=True)
+                                  ).value
     path = node.declare_parameter("keystore", os.environ.get(ENV_KEYSTORE, ""),
                                   read_only).value
     try:
-        ctx = load_context(str(mode), str(path), signer_id)
+        ctx = load_context(auth.check_mode(mode), str(path), signer_id)
     except (KeystoreError, ValueError, OSError) as exc:
         raise SystemExit(f"{node.get_name()}: {exc}") from None
     if ctx.mode != "off":

@@ -61,6 +61,7 @@ def test_genuine_message_passes_once(fleet):
     lambda m: m.plan.append(GridCell(x=3, y=2)),
     lambda m: setattr(m.auth, "counter", m.auth.counter + 1),
     lambda m: setattr(m.auth, "stamp_ns", m.auth.stamp_ns + 1),
+    lambda m: setattr(m.auth, "epoch", m.auth.epoch ^ 1),          # the epoch is signed too
     lambda m: setattr(m.header, "frame_id", "x"),
 ])
 def test_tampered_field_is_rejected(fleet, tamper):
@@ -147,6 +148,116 @@ def test_restarted_signer_continues_above_its_old_counters(fleet, clock):
     assert verifier.verify(new, TOPIC, "forklift_1").ok
 
 
+# ---------------------------------------------------------------------- epochs (issue #27)
+def test_two_processes_with_one_id_never_lock_each_other_out(fleet, clock):
+    """The red-team finding: the trial runner and a hand-typed signed Control both sign as
+    "operator"; before epochs the later one's counters made the earlier one's 'replay'."""
+    signers, verifier = fleet
+    key = signers["forklift_1"]._key
+    first = auth.Signer("forklift_1", key, 1, clock=clock)
+    clock.now += 10**9
+    second = auth.Signer("forklift_1", key, 1, clock=clock)       # counters far above first's
+    assert first.epoch != second.epoch
+    sent = []
+    for i in range(6):
+        for s in (second, first) if i % 2 else (first, second):
+            msg = s.sign(offer(tau=i), TOPIC)
+            assert msg.auth.epoch == s.epoch
+            verdict = verifier.verify(msg, TOPIC, "forklift_1")
+            assert verdict.ok, verdict
+            sent.append(msg)
+            clock.now += 1000
+    for msg in sent:                                    # a replay of either is still refused
+        verdict = verifier.verify(msg, TOPIC, "forklift_1")
+        assert (verdict.ok, verdict.reason) == (False, "replay")
+    assert sorted(verifier.epochs("forklift_1", TOPIC)) == sorted([first.epoch, second.epoch])
+
+
+def test_same_counter_in_another_epoch_is_not_a_replay_but_a_copied_epoch_is(fleet, clock):
+    signers, verifier = fleet
+    key = signers["forklift_1"]._key
+    a = auth.Signer("forklift_1", key, 1, clock=clock, epoch=1)
+    b = auth.Signer("forklift_1", key, 1, clock=clock, epoch=2)
+    ma, mb = a.sign(offer(), TOPIC), b.sign(offer(), TOPIC)
+    assert ma.auth.counter == mb.auth.counter           # same clock: same first counter
+    assert verifier.verify(ma, TOPIC, "forklift_1").ok
+    assert verifier.verify(mb, TOPIC, "forklift_1").ok
+    # an outsider cannot move a genuine message into a fresh epoch: the epoch is signed
+    ma.auth.epoch = 3
+    assert verifier.verify(ma, TOPIC, "forklift_1").reason == "bad_signature"
+    assert 3 not in verifier.epochs("forklift_1", TOPIC)
+
+
+def test_an_epoch_is_forgotten_once_its_messages_are_stale(fleet, clock):
+    signers, verifier = fleet
+    key = signers["forklift_1"]._key
+    old = auth.Signer("forklift_1", key, 1, clock=clock)
+    old_msg = old.sign(offer(), TOPIC)
+    assert verifier.verify(old_msg, TOPIC, "forklift_1").ok
+    clock.now += int(36e9)                              # past max_age_s + max_skew_s
+    new = auth.Signer("forklift_1", key, 1, clock=clock)
+    assert verifier.verify(new.sign(offer(), TOPIC), TOPIC, "forklift_1").ok
+    assert verifier.epochs("forklift_1", TOPIC) == [new.epoch]    # the old epoch is gone ...
+    assert verifier.verify(old_msg, TOPIC, "forklift_1").reason == "stale"   # ... and unneeded
+    # a quiet epoch that comes back starts afresh (its old messages are stale)
+    assert verifier.verify(old.sign(offer(), TOPIC), TOPIC, "forklift_1").ok
+
+
+def test_epoch_cap_evicts_the_oldest_and_its_replays_stay_refused(clock):
+    """MAX_EPOCHS: beyond the cap the epoch with the oldest newest message is evicted, and
+    its timestamp becomes the slot's floor. Its messages are still inside the timestamp
+    window, but none is newer than the floor: a replay is refused, not accepted again."""
+    key = auth.generate_key()
+    signers = [auth.Signer("operator", key, 1, clock=clock) for _ in range(4)]
+    verifier = auth.Verifier(auth.registry_of(signers[:1]), clock=clock, max_epochs=3)
+    early = signers[0].sign(offer("operator"), TOPIC)    # signed, not yet delivered
+    clock.now += 1000
+    first = []
+    for s in signers:
+        first.append(s.sign(offer("operator"), TOPIC))
+        assert verifier.verify(first[-1], TOPIC, "operator").ok
+        clock.now += 1000
+    kept = verifier.epochs("operator", TOPIC)
+    assert len(kept) == 3 and signers[0].epoch not in kept        # the oldest was evicted
+    clock.now += int(5e9)                                          # well inside the window
+    replay = verifier.verify(first[0], TOPIC, "operator")
+    assert (replay.ok, replay.reason) == (False, "replay") and "evicted" in replay.detail
+    # the evicted process itself goes on: its new messages are newer than the floor
+    assert verifier.verify(signers[0].sign(offer("operator"), TOPIC), TOPIC, "operator").ok
+    # the documented cost: its older message reordered around the eviction is lost
+    assert verifier.verify(early, TOPIC, "operator").reason == "replay"
+    assert len(verifier.epochs("operator", TOPIC)) == 3
+    # a genuine new process whose clock is behind the floor waits until it passes it
+    behind = auth.Signer("operator", key, 1, clock=lambda: clock.now - int(10e9))
+    assert verifier.verify(behind.sign(offer("operator"), TOPIC), TOPIC, "operator"
+                           ).reason == "replay"
+    for msg in first[1:]:
+        assert verifier.verify(msg, TOPIC, "operator").reason == "replay"
+
+
+def test_forged_messages_neither_create_nor_evict_epochs(clock):
+    key = auth.generate_key()
+    genuine = auth.Signer("operator", key, 1, clock=clock)
+    verifier = auth.Verifier(auth.registry_of([genuine]), clock=clock, max_epochs=2)
+    assert verifier.verify(genuine.sign(offer("operator"), TOPIC), TOPIC, "operator").ok
+    impostor_key = auth.generate_key()
+    for _ in range(10):
+        forged = auth.Signer("operator", impostor_key, 1, clock=clock).sign(
+            offer("operator"), TOPIC)
+        assert verifier.verify(forged, TOPIC, "operator").reason == "bad_signature"
+    assert verifier.epochs("operator", TOPIC) == [genuine.epoch]
+    assert verifier.verify(genuine.sign(offer("operator"), TOPIC), TOPIC, "operator").ok
+
+
+def test_check_mode_takes_yaml_off_and_refuses_true():
+    assert auth.check_mode(False) == "off"
+    assert auth.check_mode(" Enforce ") == "enforce"
+    with pytest.raises(ValueError, match="use enforce, warn, off"):
+        auth.check_mode(True)
+    with pytest.raises(ValueError, match="must be one of"):
+        auth.check_mode("maybe")
+
+
 def test_world_state_with_embedded_robot_states(fleet):
     signers, verifier = fleet
     world = WorldState(step=3, robots=[RobotState(robot_id="mobile_1",
@@ -193,6 +304,61 @@ def test_keystore_refuses_readable_private_keys_and_writable_registry(tmp_path):
         store.load_registry()
     store.registry_path.chmod(0o644)
     assert store.load_signer("mobile_1").signer_id == "mobile_1"
+
+
+@pytest.mark.parametrize("mode", [0o755, 0o777, 0o750, 0o701])
+def test_keystore_folder_must_be_owner_only(tmp_path, mode):
+    """Issue #27: a keystore folder that others can enter exposes every private key."""
+    store = Keystore.create(tmp_path / "ks", ["mobile_1"])
+    store.root.chmod(mode)
+    for use in (lambda: store.load_signer("mobile_1"), store.load_registry, store.verifier,
+                lambda: Keystore.create(store.root, ["mobile_2"])):
+        with pytest.raises(KeystoreError) as err:
+            use()
+        text = str(err.value)
+        assert f"{mode:04o}" in text and f"chmod 700 {store.root}" in text
+    store.root.chmod(0o700)
+    assert store.load_signer("mobile_1").signer_id == "mobile_1"
+
+
+def test_keystore_view_holds_only_its_own_key_and_follows_rotation(tmp_path):
+    store = Keystore.create(tmp_path / "ks", fleet_key_ids(["mobile_1"]))
+    view = store.view("mobile_1")
+    assert view.root == store.root / "views" / "mobile_1"
+    for folder in (store.root / "views", view.root, view.private_dir):
+        assert folder.stat().st_mode & 0o777 == 0o700
+    assert [p.name for p in view.private_dir.iterdir()] == ["mobile_1.v1.pem"]
+    assert (view.private_dir / "mobile_1.v1.pem").stat().st_mode & 0o777 == 0o600
+    assert view.registry_path.is_symlink()
+    assert set(view.load_registry().ids()) == set(store.load_registry().ids())
+    assert view.load_signer("mobile_1").public_key.public_bytes_raw() == \
+        store.load_signer("mobile_1").public_key.public_bytes_raw()
+    for other in (auth.OPERATOR_ID, "mobile_1.detector", auth.SIMULATOR_ID):
+        with pytest.raises(KeystoreError, match="no private key"):
+            view.load_signer(other)
+    assert store.view("mobile_1").root == view.root                # idempotent
+    with pytest.raises(KeystoreError, match="view"):
+        view.rotate("mobile_1")                                     # rotate in the main one
+    verifier = view.verifier(reload_every_s=0.0)
+    assert store.rotate("mobile_1") == 2
+    new = view.load_signer("mobile_1")                # the view got the new key
+    assert new.key_version == 2
+    assert verifier.verify(new.sign(offer("mobile_1"), TOPIC), TOPIC, "mobile_1").ok
+    store.retire("mobile_1", 1)
+    assert [p.name for p in view.private_dir.iterdir()] == ["mobile_1.v2.pem"]
+    os.utime(store.registry_path, ns=(0, store.registry_path.stat().st_mtime_ns + 10**9))
+    old = auth.Signer("mobile_1", auth.generate_key(), 1)
+    assert verifier.verify(old.sign(offer("mobile_1"), TOPIC), TOPIC, "mobile_1"
+                           ).reason == "unknown_signer"
+    # a stray key put into a view is removed when the view is brought up to date
+    (view.private_dir / "operator.v1.pem").write_bytes(
+        (store.private_dir / "operator.v1.pem").read_bytes())
+    store.view("mobile_1")
+    assert [p.name for p in view.private_dir.iterdir()] == ["mobile_1.v2.pem"]
+    with pytest.raises(KeystoreError, match="no private key"):
+        store.view("forklift_9")
+    assert not (store.root / "views" / "forklift_9").exists()
+    assert not [p for p in (store.root / "views").iterdir() if p.name.startswith(".")]
 
 
 def test_keystore_rejects_bad_ids_and_foreign_keys(tmp_path):

@@ -74,3 +74,40 @@ def test_types_without_auth_pass_through_and_drop_stats_are_published(ros_node, 
     stats.count(auth.Verdict(False, "replay", "forklift_1"))
     wait_for(ros_node, predicate("a published drop count", lambda: any(
         s["by_reason"].get("replay") == 1 for s in snapshots)), timeout=30)
+
+
+@pytest.mark.parametrize("value, expected", [(False, "off"), ("enforce", "enforce")])
+def test_auth_mode_parameter_takes_yaml_off_and_a_view(ros_node, tmp_path, value, expected):
+    """``-p auth_mode:=off`` reaches the node as the boolean false (ROS's YAML): it means off,
+    it must not kill the node with a parameter type error. With a keystore view the node signs
+    as the view's id and verifies every registered signer."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from help_common import auth
+
+    store = Keystore.create(tmp_path / "ks", ["forklift_1", auth.OPERATOR_ID])
+    view = store.view("forklift_1")
+    node = rclpy.create_node("auth_param_test", context=ros_node.context, parameter_overrides=[
+        Parameter("auth_mode", value=value), Parameter("keystore", value=str(view.root))])
+    try:
+        ctx = secure_io.auth_from_node(node, "forklift_1")
+        assert ctx.mode == expected
+        if expected == "off":
+            assert ctx.signer is None
+            return
+        operator = store.load_signer(auth.OPERATOR_ID)
+        msg = operator.sign(HelpOffer(request_id="r1", helper_id="operator"), "/t")
+        assert ctx.verifier.verify(msg, "/t", auth.OPERATOR_ID).ok
+        assert ctx.signer.signer_id == "forklift_1"
+        other = rclpy.create_node("auth_param_test2", context=ros_node.context,
+                                  parameter_overrides=[
+                                      Parameter("auth_mode", value="enforce"),
+                                      Parameter("keystore", value=str(view.root))])
+        try:      # the view has no operator key: a node cannot be talked into signing as it
+            with pytest.raises(SystemExit, match="no private key"):
+                secure_io.auth_from_node(other, auth.OPERATOR_ID)
+        finally:
+            other.destroy_node()
+    finally:
+        node.destroy_node()
