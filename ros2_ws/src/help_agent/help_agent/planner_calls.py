@@ -15,6 +15,12 @@ A call ends exactly once: the first of its answer, its timeout or its give-up is
 (``Finished``: the ``planned`` event and what to pass to ``RobotAgent.on_planner``); whatever
 comes later for the same token (a late response after a timeout, a response after a reset) is
 ignored. The node keeps only ``client.call_async`` / ``remove_pending_request``.
+
+Answers are authenticated (issue #27, ``check_answer``): the node signs each request as the
+robot when it sends it; in auth mode enforce an answer that is unsigned, signed by anyone but
+``planner`` or bound to another request (its ``client_id`` / ``request_counter`` /
+``request_epoch`` echoes) is an error, "planner answer not authentic: ...", and its plan is
+never adopted; in warn mode it is counted and logged, and used.
 """
 
 from __future__ import annotations
@@ -24,6 +30,38 @@ from dataclasses import dataclass
 from typing import Any
 
 from help_agent.robot_agent import PlanOutcome
+from help_common import auth
+
+#: An answer of the planner service ``S`` is signed over the topic ``S + RESPONSE_SUFFIX``.
+RESPONSE_SUFFIX = "/response"
+NOT_AUTHENTIC = "planner answer not authentic"
+
+
+def check_answer(response: Any, request: Any, service: str, client_id: str,
+                 verifier: auth.Verifier) -> auth.Verdict:
+    """Is ``response`` the planner's answer to this robot's signed ``request`` sent to the
+    resolved ``service``? A failed verdict names the reason (never raises)."""
+    try:
+        verdict = verifier.verify(response, service + RESPONSE_SUFFIX, auth.PLANNER_ID)
+        if not verdict.ok:
+            return verdict
+        echoes = (("client_id", str(response.client_id), client_id),
+                  ("request_counter", int(response.request_counter), int(request.auth.counter)),
+                  ("request_epoch", int(response.request_epoch),
+                   int(getattr(request.auth, "epoch", 0))))
+    except Exception as exc:  # noqa: BLE001 - a malformed answer must not kill the robot
+        return auth.Verdict(False, "malformed", detail=str(exc)[:200])
+    for name, got, want in echoes:
+        if got != want:
+            return auth.Verdict(False, "not_this_request", verdict.signer,
+                                f"{name} {str(got)[:64]!r}, this request's is {str(want)[:64]!r}")
+    return verdict
+
+
+def answer_problem(verdict: auth.Verdict) -> str:
+    """The error a robot reports for a failed ``check_answer``."""
+    detail = f" ({verdict.detail})" if verdict.detail else ""
+    return f"{NOT_AUTHENTIC}: {verdict.reason}{detail}"
 
 
 @dataclass

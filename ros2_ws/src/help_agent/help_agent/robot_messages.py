@@ -89,15 +89,19 @@ def conflict_in(msg: Any) -> ConflictIn:
 def world_in(msg: Any) -> tuple[list[PeerState], list[Cell]]:
     """The robots and the pallets of a ``WorldState`` message."""
     robots = [PeerState(r.robot_id, cell_from_msg(r.cell), tuple(cells_from_msgs(r.plan)),
-                        int(r.plan_step), int(r.plan_revision), bool(r.carrying))
+                        int(r.plan_step), int(r.plan_revision), bool(r.carrying),
+                        str(r.capabilities))
               for r in msg.robots]
     return robots, cells_from_msgs(msg.pallets)
 
 
-def plan_request(effect: CallPlanner, map_yaml: str, values: dict[str, Any]) -> Any:
+def plan_request(effect: CallPlanner, map_yaml: str, values: dict[str, Any],
+                 client_id: str = "") -> Any:
     """The ``PlanPath`` request of a ``CallPlanner`` effect (planner settings from the
-    robot's parameter ``values``)."""
+    robot's parameter ``values``); ``client_id``: the robot (the planner's fair queuing and,
+    in auth mode enforce, the signer the planner expects; the node signs it when sending)."""
     request = PlanPath.Request()
+    request.client_id = client_id
     request.map_yaml = map_yaml
     request.extra_regions = regions_to_msgs(effect.regions)
     request.start = cell_to_msg(effect.start)
@@ -113,4 +117,4 @@ def plan_outcome(r: Any) -> PlanOutcome:
     """A ``PlanPath`` response as plain data."""
     return PlanOutcome(r.status, r.message, cells_from_msgs(r.path), int(r.makespan),
                        int(r.orig_makespan), int(r.tau_help), int(r.tau_new),
-                       float(r.solve_seconds))
+                       float(r.solve_seconds), orig_path=cells_from_msgs(r.orig_path))

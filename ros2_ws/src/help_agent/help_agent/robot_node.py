@@ -28,6 +28,13 @@ help/events                 pub   std_msgs/String       reliable, volatile, dept
 ~/test_faults               sub   std_msgs/String       only under the test flag (JSON faults)
 =========================== ===== ===================== =========================================
 
+Services: ``~/reset`` (std_srvs/Trigger; off in auth mode enforce) and ``~/control``
+(help_msgs/srv/Control: RESET, and CONFIGURE with a JSON object of parameters), which must be
+signed by one of ``control_signers`` (default the fleet's ``operator`` key) in auth warn or
+enforce. Parameters (``parameters.PARAMETERS`` and its ``BOUNDS``) are checked by
+``robot_config`` at start (exit 2 with the reason), on set_parameters and on CONFIGURE alike;
+in auth mode enforce set_parameters changes nothing, a signed CONFIGURE is the one way.
+
 Nothing blocks the executor: planner calls are asynchronous with a deadline checked by the
 20 Hz tick (``planner_calls``), LLM calls run in a worker thread whose results come back
 through a guard condition (``thinker``), messages to an inbox without a reader yet are held
@@ -73,7 +80,13 @@ from help_agent.parameters import (
     RESET_PARAMS,
     TEST_FAULTS_ARG,
 )
-from help_agent.planner_calls import Finished, PendingCall, PlannerCalls
+from help_agent.planner_calls import (
+    Finished,
+    PendingCall,
+    PlannerCalls,
+    answer_problem,
+    check_answer,
+)
 from help_agent.robot_agent import (
     CallPlanner,
     Crash,
@@ -86,7 +99,7 @@ from help_agent.robot_agent import (
     Watch,
 )
 from help_agent.thinker import LogLine, Thinker
-from help_common import names, validation
+from help_common import auth, names, validation
 from help_common.convert import offer_from_msg
 from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS, WORLD_QOS
 from help_common.secure_io import (
@@ -104,12 +117,13 @@ from help_msgs.msg import (
     RobotState,
     WorldState,
 )
-from help_msgs.srv import PlanPath
+from help_msgs.srv import Control, PlanPath
 
 TICK_PERIOD = 0.05          # protocol timer (s): window deadlines, re-sends, planner timeouts
 GRAPH_PERIOD = 1.0          # how often the live-robot set is refreshed (s)
 PLANNER_WAIT = 5.0          # how long an offer waits for an undiscovered planner service (s)
 TEST_FAULTS_TOPIC = "~/test_faults"
+CONTROL_SERVICE = "~/control"   # help_msgs/srv/Control: signed RESET and CONFIGURE
 
 
 def _mono() -> float:
@@ -130,9 +144,12 @@ class RobotNode(Node):
         self.robot_id, faults = robot_config.startup(self.values, self.get_namespace(),
                                                      test_faults=test_faults)
         self.test_faults = test_faults
-        self.grid = robot_config.load_grid(self.values["map_file"])
+        self.grid = robot_config.load_grid(self.values["map_file"], self.values["map_dir"])
         self.bounds = robot_config.message_bounds(self.grid, self.values)
         self.drops = validation.DropLog()
+        self._refusals = validation.DropLog()  # refused parameter changes, for the log
+        self._signed_change = False        # True while a signed ~/control CONFIGURE applies
+        self._next_grid: Any = None        # the map the last accepted change was checked with
         self.guard_failures = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._calls = PlannerCalls(str(self.values["planner_service"]),
@@ -162,6 +179,8 @@ class RobotNode(Node):
         self._planner = self.create_client(PlanPath, self.values["planner_service"])
         self.create_service(Trigger, names.RESET_SERVICE,
                             self._guarded("reset", self._on_reset_service))
+        self.create_service(Control, CONTROL_SERVICE, self._guarded("control", self._on_control))
+        self._control_name = self.resolve_service_name(CONTROL_SERVICE)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._guarded("parameters",
                                                             self._parameters_applied))
@@ -212,7 +231,8 @@ class RobotNode(Node):
                                 count=self.guard_failures)
                 except Exception:  # noqa: BLE001 - the report itself must not raise
                     pass
-                if args and isinstance(args[-1], (SetParametersResult, Trigger.Response)):
+                if args and isinstance(args[-1], (SetParametersResult, Trigger.Response,
+                                                      Control.Response)):
                     return args[-1]
                 return None
         return run
@@ -229,9 +249,21 @@ class RobotNode(Node):
         return robot_config.normalized(values)
 
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        problem = robot_config.check_change(self.values, [(p.name, p.value) for p in params],
-                                            enforcing=self._auth_context().enforcing)
+        """Every change, from set_parameters or a signed CONFIGURE: the bounds table, the map
+        and files, read-only rules (all parameters in auth mode enforce, unless signed)."""
+        problem, grid = robot_config.evaluate_change(
+            self.values, [(p.name, p.value) for p in params],
+            enforcing=self._auth_context().enforcing, signed=self._signed_change)
+        self._next_grid = grid
+        if problem and not self._signed_change:     # a refused CONFIGURE logs in _on_control
+            self._refused("set_parameters", problem)
         return SetParametersResult(successful=not problem, reason=problem)
+
+    def _refused(self, what: str, problem: str) -> None:
+        """A refused change is logged once a minute per kind at most (anyone may try many)."""
+        report = self._refusals.drop(what, what, _mono(), kind=problem.split(" ", 1)[0])
+        if report is not None:
+            self.get_logger().warning(f"refused {report} {what} request(s): {problem[:300]}")
 
     def _parameters_applied(self, params: list[Parameter]) -> None:
         changed = {p.name for p in params}
@@ -240,8 +272,10 @@ class RobotNode(Node):
         self._event("parameters", changed=sorted(changed))
         if changed & REASONER_PARAMS:
             self.agent.reasoner = self._make_reasoner()
-        if "map_file" in changed:
-            self.grid = robot_config.load_grid(self.values["map_file"])
+        if "map_file" in changed:     # the map the change was checked with (read once)
+            self.grid = self._next_grid or robot_config.load_grid(self.values["map_file"],
+                                                                  self.values["map_dir"])
+        self._next_grid = None
         self.bounds = robot_config.message_bounds(self.grid, self.values)
         reset = bool(changed & RESET_PARAMS)
         why = f"parameters changed: {', '.join(sorted(changed & RESET_PARAMS))}"
@@ -269,12 +303,73 @@ class RobotNode(Node):
     def _on_reset_service(self, request: Trigger.Request, response: Trigger.Response):
         if self._auth_context().enforcing:
             response.success = False
-            response.message = "~/reset is disabled in auth mode enforce (restart the robot)"
+            response.message = ("~/reset is disabled in auth mode enforce (use the signed "
+                                "~/control RESET, or restart the robot)")
             return response
         self._run(self.agent.reset("~/reset called", _mono(), self._nonce()))
         response.success = True
         response.message = f"{self.robot_id} reset to {list(self.agent.cell)}"
         return response
+
+    def _on_control(self, request: Control.Request, response: Control.Response
+                    ) -> Control.Response:
+        """The signed way to reset or reconfigure the robot (the only one in auth mode
+        enforce): signed by one of ``control_signers``, as the simulator's ~/control."""
+        ctx = self._auth_context()
+        if ctx.mode != "off" and ctx.verifier is not None:
+            try:
+                allowed = [str(s) for s in self.values["control_signers"]]
+                verdict = ctx.verifier.verify(request, self._control_name, allowed)
+            except Exception as exc:  # noqa: BLE001 - a malformed request must not kill us
+                verdict = auth.Verdict(False, "malformed", detail=str(exc)[:200])
+            if not verdict.ok:
+                if ctx.stats.count(verdict):
+                    self.get_logger().warning(
+                        f"control request from {verdict.signer[:80] or 'an unsigned caller'} "
+                        f"{'refused' if ctx.enforcing else 'accepted (auth warn)'}: "
+                        f"{verdict.reason} {verdict.detail}".rstrip())
+                if ctx.enforcing:
+                    response.success = False
+                    response.message = f"not authorised: {verdict.reason}"
+                    return response
+        command = int(request.command)
+        if command == Control.Request.RESET:
+            self._run(self.agent.reset("~/control RESET", _mono(), self._nonce()))
+            response.success = True
+            response.message = f"{self.robot_id} reset to {list(self.agent.cell)}"
+        elif command == Control.Request.CONFIGURE:
+            response.message = self._configure(str(request.argument))
+            response.success = not response.message
+            response.message = response.message or f"{self.robot_id} configured"
+        else:
+            response.success = False
+            response.message = f"unknown command {command} (RESET or CONFIGURE)"
+        if not response.success:
+            self._refused("control", response.message)
+        return response
+
+    def _configure(self, argument: str) -> str:
+        """Apply a CONFIGURE's JSON object exactly as set_parameters would (same checks, same
+        post-set handling: a reset when needed); '' or the reason it was refused."""
+        problem, changes = robot_config.configure_changes(argument)
+        if problem:
+            return problem
+        params = []
+        for name, value in changes:
+            default = PARAMETERS[name][0]
+            if default is None or (isinstance(default, list) and default
+                                   and isinstance(default[0], str)):
+                params.append(Parameter(name, Parameter.Type.STRING_ARRAY, list(value)))
+            elif isinstance(default, list):
+                params.append(Parameter(name, Parameter.Type.INTEGER_ARRAY, list(value)))
+            else:
+                params.append(Parameter(name, value=value))
+        self._signed_change = True
+        try:
+            result = self.set_parameters_atomically(params)
+        finally:
+            self._signed_change = False
+        return "" if result.successful else (result.reason or "refused")
 
     # ================================================================= boundary
 
@@ -421,7 +516,8 @@ class RobotNode(Node):
                 self._run(self.agent.on_thought(item.token, item.result, item.error, _mono()))
 
     def _call_planner(self, effect: CallPlanner) -> None:
-        request = convert.plan_request(effect, self.grid.to_yaml_text(), self.values)
+        request = convert.plan_request(effect, self.grid.to_yaml_text(), self.values,
+                                       client_id=self.robot_id)
         call = self._calls.add(effect.token, request, what=effect.what, wait=effect.wait,
                                now=_mono())
         if not self._planner.service_is_ready():
@@ -431,8 +527,20 @@ class RobotNode(Node):
             return                                      # polled by the tick
         self._start_call(call)
 
+    def _planner_service(self) -> str:
+        """The resolved planner service name (what requests and answers are signed over)."""
+        name = self._planner.srv_name
+        try:
+            return self.resolve_service_name(name)
+        except Exception:  # noqa: BLE001 - an older rclpy: the name as given
+            return name
+
     def _start_call(self, call: PendingCall) -> None:
+        signer = self._auth_context().signer
+        if signer is not None:                  # signed when sent: a fresh stamp
+            signer.sign(call.request, self._planner_service())
         future = self._planner.call_async(call.request)
+        request = call.request
         epoch = self._calls.sent(call.token, future, _mono())
         token = call.token
 
@@ -443,10 +551,30 @@ class RobotNode(Node):
             if exc is not None:
                 outcome, error = None, f"planner call failed: {exc}"
             else:
-                outcome, error = convert.plan_outcome(fut.result()), ""
+                problem = self._answer_problem(fut.result(), request)
+                outcome = None if problem else convert.plan_outcome(fut.result())
+                error = problem
             self._finish_call(self._calls.answered(token, epoch, outcome, error, _mono()))
 
         future.add_done_callback(self._guarded("planner", on_response))
+
+    def _answer_problem(self, response: Any, request: Any) -> str:
+        """'' when the planner's answer may be used; in auth mode enforce the reason it is
+        not authentic (counted; logged once per sender per minute)."""
+        ctx = self._auth_context()
+        if ctx.mode == "off" or ctx.verifier is None:
+            return ""
+        verdict = check_answer(response, request, self._planner_service(), self.robot_id,
+                               ctx.verifier)
+        if verdict.ok:
+            return ""
+        if ctx.stats.count(verdict):
+            action = "refused" if ctx.enforcing else "used (auth warn)"
+            self.get_logger().warning(
+                f"{action} a planner answer: {answer_problem(verdict)}; further ones from "
+                f"{verdict.signer[:64] or 'an unsigned sender'} are counted, logged again in "
+                "60 s")
+        return answer_problem(verdict) if ctx.enforcing else ""
 
     def _finish_call(self, done: Finished | None) -> None:
         if done is None:

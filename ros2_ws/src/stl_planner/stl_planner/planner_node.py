@@ -6,15 +6,20 @@ relative service name ``plan_path`` resolves to ``/planner/plan_path``::
     python -m stl_planner.planner_node --ros-args --params-file config/planner.yaml
 
 Parameters (declared with defaults, see config/planner.yaml): ``map_file`` ("" = the shipped
-warehouse map), ``default_horizon`` (50), ``default_time_limit`` (10.0 s), ``max_workers`` (2)
-and ``max_cells_times_horizon`` (request bound). Solves run in ``solver_pool.SolverPool``: a
-timed-out solve is killed with its worker, a crashed worker is replaced, oversized requests are
-refused with a clear message; the node itself stays responsive.
+warehouse map), ``default_horizon`` (50), ``default_time_limit`` (10.0 s), ``max_workers`` (2),
+the request bounds ``max_cells_times_horizon`` and ``max_time_limit`` (30 s), the admission
+rule ``max_per_client`` (1) and ``max_queue_per_client`` (4), and ``auth_mode`` / ``keystore``
+(``help_common.secure_io``). Solves run in ``solver_pool.SolverPool``: a timed-out solve is
+killed with its worker, a crashed worker is replaced, oversized requests are refused with a
+clear message, each client gets its fair share of the workers; the node itself stays
+responsive. Requests and answers are signed (``plan_auth``): in auth mode enforce a request
+not signed by its ``client_id`` is refused, and every answer is signed as ``planner``.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -22,12 +27,21 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
-from help_common import names
+from help_common import auth, names
 from help_common.convert import cell_from_msg, cells_to_msgs, regions_from_msgs
 from help_common.node_main import spin_node
+from help_common.secure_io import auth_from_node
 from help_msgs.srv import PlanPath
 from stl_planner.gridmap import MapError, default_map_path
-from stl_planner.solver_pool import RequestLimits, SolverPool, grid_from_text
+from stl_planner.plan_auth import RefusalLog, authenticate, bind_response
+from stl_planner.solver_pool import (
+    Admission,
+    RequestLimits,
+    SolverPool,
+    client_key,
+    error_result,
+    grid_from_text,
+)
 
 
 class PlannerNode(Node):
@@ -48,6 +62,16 @@ class PlannerNode(Node):
         declare("max_workers", 2, "solver processes (concurrent solves)", fixed=True)
         declare("max_cells_times_horizon", RequestLimits.max_cells_times_horizon,
                 "largest map cells x horizon of one request", fixed=True)
+        declare("max_time_limit", RequestLimits.max_time_limit,
+                "largest time_limit of one request (s): the solver time one call may cost",
+                fixed=True)
+        declare("max_per_client", Admission.max_per_client,
+                "concurrent solves of one client_id", fixed=True)
+        declare("max_queue_per_client", Admission.max_queue_per_client,
+                "requests of one client_id that may wait for a solver (more: refused)",
+                fixed=True)
+        self.auth = auth_from_node(self, auth.PLANNER_ID)
+        self.refusals = RefusalLog()
         map_file = self.get_parameter("map_file").value or str(default_map_path())
         try:
             self.map_text = Path(map_file).read_text(encoding="utf-8")
@@ -56,12 +80,23 @@ class PlannerNode(Node):
             raise SystemExit(f"planner: cannot load map {map_file}: {err}") from None
         self.max_workers = max(1, int(self.get_parameter("max_workers").value))
         limits = RequestLimits(
-            max_cells_times_horizon=int(self.get_parameter("max_cells_times_horizon").value))
-        self.pool = SolverPool(self.max_workers, limits=limits)
+            max_cells_times_horizon=int(self.get_parameter("max_cells_times_horizon").value),
+            max_time_limit=float(self.get_parameter("max_time_limit").value))
+        admission = Admission(
+            max_per_client=max(1, int(self.get_parameter("max_per_client").value)),
+            max_queue_per_client=max(0, int(self.get_parameter("max_queue_per_client").value)))
+        self.pool = SolverPool(self.max_workers, limits=limits, admission=admission)
+        # every admitted request blocks an executor thread while it waits or solves: with
+        # fewer threads, one client's queued requests would hold them all and a second
+        # client's request would not even reach the admission rule
+        self.threads = self.max_workers + admission.max_waiting + 2
         self.srv = self.create_service(PlanPath, names.PLANNER_SERVICE_RELATIVE,
                                        self._on_request, callback_group=ReentrantCallbackGroup())
-        self.get_logger().info(f"serving {self.srv.service_name} on map {map_file} with "
-                               f"{self.max_workers} solver processes")
+        self.get_logger().info(
+            f"serving {self.srv.service_name} on map {map_file} with {self.max_workers} solver "
+            f"processes, {admission.max_per_client} solve(s) and {admission.max_queue_per_client}"
+            f" waiting per client, time limits up to {limits.max_time_limit:g} s, auth "
+            f"{self.auth.mode}")
 
     def close(self) -> None:
         """Stop the solver processes (a busy one is killed: Ctrl-C never waits for a solve)."""
@@ -85,14 +120,50 @@ class PlannerNode(Node):
         }
 
     def _on_request(self, req: PlanPath.Request, resp: PlanPath.Response) -> PlanPath.Response:
-        request = self._request_dict(req)
-        result = self.pool.solve(request)
-        fill_response(resp, result)
-        self.get_logger().info(
-            f"plan from {list(request['start'])}: {resp.status} "
-            f"(T={resp.makespan}, {resp.encoding}, {resp.solve_seconds:.3f} s)"
-            + (f": {resp.message}" if resp.status not in ("optimal",) and resp.message else ""))
+        """Authenticate, admit and solve; the answer is always bound to the request and
+        signed. Never raises: a failure becomes an ``error`` answer."""
+        service = self.srv.service_name
+        client = client_key(req.client_id)
+        try:
+            check = authenticate(req, service, self.auth.mode, self.auth.verifier)
+            if check.verdict is not None and self.auth.stats.count(check.verdict):
+                action = "refused" if check.refuse else "served (auth warn)"
+                self.get_logger().warning(
+                    f"{action} a request on {service} from {client!r} signed by "
+                    f"{check.verdict.signer[:64] or 'nobody'}: {check.verdict.reason}; further "
+                    "ones from this sender are counted, logged again in 60 s")
+            if check.refuse:
+                result = error_result("error", check.refuse, req.encoding)
+            else:
+                client = check.client
+                request = self._request_dict(req)
+                result = self.pool.solve(request, client_id=client)
+            fill_response(resp, result)
+        except Exception as exc:  # noqa: BLE001 - the planner must answer, not crash
+            fill_response(resp, error_result(
+                "error", f"planner failed: {type(exc).__name__}: {str(exc)[:200]}"))
+        self._log_answer(client, req, resp)
+        try:
+            bind_response(resp, req, self.auth.signer, service)
+        except Exception as exc:  # noqa: BLE001 - an unsigned answer is refused by robots
+            self.get_logger().error(f"cannot sign the answer: {exc!r}")
         return resp
+
+    def _log_answer(self, client: str, req: PlanPath.Request, resp: PlanPath.Response) -> None:
+        """One line per solved request; refusals rate-limited per client (a flood of refused
+        requests must not flood the log)."""
+        if resp.message.startswith(("request refused", "request not authentic")):
+            count = self.refusals.due(client, resp.message.split(":", 2)[1][:40],
+                                      time.monotonic())
+            if count:
+                self.get_logger().warning(
+                    f"{count} request(s) from {client or '<unnamed>'!r} refused: "
+                    f"{resp.message[:300]}")
+            return
+        self.get_logger().info(
+            f"plan for {client or '<unnamed>'!r} from [{req.start.x}, {req.start.y}]: "
+            f"{resp.status} (T={resp.makespan}, {resp.encoding}, {resp.solve_seconds:.3f} s)"
+            + (f": {resp.message[:300]}" if resp.status != "optimal" and resp.message else ""))
 
 
 def fill_response(resp: PlanPath.Response, r: dict) -> None:
@@ -119,7 +190,7 @@ def fill_response(resp: PlanPath.Response, r: dict) -> None:
 def main(args: list[str] | None = None) -> None:
     spin_node(PlannerNode, args, before_destroy=lambda node: node.close(),
               executor_factory=lambda node: MultiThreadedExecutor(
-                  num_threads=node.max_workers + 2))
+                  num_threads=node.threads))
 
 
 if __name__ == "__main__":

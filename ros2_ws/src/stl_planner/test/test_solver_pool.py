@@ -32,10 +32,11 @@ def _small_request() -> dict:
 
 
 def _slow_request(time_limit: float) -> dict:
-    # three far-apart goals on 40x40 cells x horizon 200 with the general encoding: building
-    # the MILP alone (~320k binaries) takes seconds, and HiGHS needs its whole time limit
-    return request_from_values(map_yaml=_big_yaml(40), start=(0, 0),
-                               spec="F(far) & F(mid) & F(low)", horizon=200,
+    # a disjunction kept for 100 steps and two more goals on 60x60 cells x horizon 110 with the
+    # general encoding: building the MILP alone takes tens of seconds (three far-apart goals
+    # on 40x40 x 200 once took seconds, but HiGHS solves it in one second now)
+    return request_from_values(map_yaml=_big_yaml(60), start=(0, 0),
+                               spec="G[0,100](F(far) | F(mid)) & F(low)", horizon=110,
                                encoding="general", time_limit=time_limit)
 
 
@@ -60,9 +61,9 @@ def pool():
 
 def test_worker_killed_mid_solve_gives_an_error_and_the_next_request_works(pool):
     answers: list[dict] = []
-    solving = threading.Thread(target=lambda: answers.append(pool.solve(_slow_request(60.0))))
+    solving = threading.Thread(target=lambda: answers.append(pool.solve(_slow_request(25.0))))
     solving.start()
-    _wait(lambda: pool._busy, 10, "the solve to take its worker")   # noqa: SLF001
+    _wait(pool.taken, 60, "the worker to take the solve")
     (pid,) = pool.worker_pids()
     os.kill(pid, signal.SIGKILL)
     solving.join(timeout=30)
@@ -108,7 +109,7 @@ def test_close_during_a_solve_answers_it_and_stops_every_worker():
     worker's pipe once raised EBADF here and left the planner to be SIGKILLed)."""
     p = SolverPool(size=2)
     answers: list[dict] = []
-    solving = threading.Thread(target=lambda: answers.append(p.solve(_slow_request(60.0))))
+    solving = threading.Thread(target=lambda: answers.append(p.solve(_slow_request(25.0))))
     solving.start()
     try:
         _wait(lambda: p._busy, 10, "the solve to take a worker")   # noqa: SLF001

@@ -51,8 +51,9 @@ INJECTION = textwrap.dedent("""
 """)
 
 
-def _request(start, spec, help_spec="", encoding="", time_limit=0.0, regions=None):
-    req = PlanPath.Request()
+def _request(start, spec, help_spec="", encoding="", time_limit=0.0, regions=None,
+             client_id=""):
+    req = PlanPath.Request(client_id=client_id)
     req.start = GridCell(x=start[0], y=start[1])
     req.spec = spec
     req.help_spec = help_spec
@@ -102,6 +103,7 @@ def test_concurrent_requests_and_clean_shutdown(planner_process):
     done_at: dict[str, float] = {}
     t0 = time.monotonic()
     for name, req in cases.items():
+        req.client_id = f"client_{name}"     # six robots: one solve at a time per client
         futures[name] = client.call_async(req)
         futures[name].add_done_callback(
             lambda _f, n=name: done_at.setdefault(n, time.monotonic() - t0))
@@ -150,7 +152,7 @@ def test_concurrent_requests_and_clean_shutdown(planner_process):
     after = {}
     for name in ("again1", "again2"):
         after[name] = client.call_async(_request((0, 0), "F(dock_east) & F(shelf_c)",
-                                                 encoding="general"))
+                                                 encoding="general", client_id=name))
     wait_for(node, predicate("answers after the replacements",
                              lambda: all(f.done() for f in after.values())),
              timeout=120, processes=[proc])

@@ -44,8 +44,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from warehouse_sim.world import Cell, GridMapLike, StepEvent, World, WorldError, as_cell
 
 
@@ -110,10 +108,14 @@ class Scenario:
     def from_yaml_text(
         cls, text: str, base_dir: Path | None = None, source: str = "scenario"
     ) -> Scenario:
+        from stl_planner.gridmap import MapError, load_map_yaml
+
         try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ScenarioError(f"{source}: not valid YAML: {exc}") from None
+            # the one bounded loader of outside YAML: no anchors/aliases (an alias bomb in
+            # scenario_yaml or LOAD_SCENARIO would expand in the simulator), bounded size
+            data = load_map_yaml(text, what="scenario")
+        except MapError as exc:
+            raise ScenarioError(f"{source}: {exc}") from None
         if data is None:
             data = {}
         if not isinstance(data, dict):
@@ -280,6 +282,14 @@ class Simulation:
         build_world(scenario, gridmap)          # raises WorldError before anything changes
         self.scenario, self.gridmap = scenario, gridmap
         self.reset()
+
+    def resume(self, world: World) -> None:
+        """Continue the current scenario from a restored ``world`` (a restarted simulator):
+        injections due up to its step are not applied again (random ones are drawn anew)."""
+        self.reset()
+        self.world = world
+        self._schedule = [e for e in self._schedule if e.step > world.step_count]
+        self._random_steps = [s for s in self._random_steps if s > world.step_count]
 
     @property
     def step_count(self) -> int:
