@@ -72,7 +72,7 @@ HELPERS = [r for r in ROBOTS if r.startswith("forklift")]
 # machine so loaded that a planner answer takes longer than that
 COMMON = {"bidding_window": 60.0, "ack_timeout": 0.5, "ack_backoff": 1.5, "max_ack_wait": 1.5,
           "max_resends": 3, "max_attempts": 1, "horizon": HORIZON, "planner_timeout": 90.0,
-          "plan_time_limit": 60.0}
+          "plan_time_limit": 30.0}   # the planner's limit (help_common.constants)
 
 
 def _ros_value(value) -> str:

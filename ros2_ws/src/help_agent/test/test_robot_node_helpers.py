@@ -56,16 +56,17 @@ def test_check_change_refuses_read_only_and_bad_values():
     assert robot_config.check_change(current, [("event_log", "/tmp/x")], enforcing=False) == \
         "event_log is read-only after start"
     assert robot_config.check_change(current, [("event_log", "")], enforcing=False) == ""
-    assert robot_config.check_change(current, [("model_path", "/m.gguf")], enforcing=False) == ""
+    assert "not a file under the allowed folders" in robot_config.check_change(
+        current, [("model_path", "/m.gguf")], enforcing=False)
     assert robot_config.check_change(current, [("model_path", "/m.gguf")], enforcing=True) == \
-        "model_path is read-only in auth mode enforce"
+        "model_path is read-only in auth mode enforce: use the signed ~/control service"
     assert robot_config.check_change(current, [("horizon", 0)], enforcing=False) == \
         "horizon must be >= 1"
     assert robot_config.check_change(current, [("tasks", None)], enforcing=False) == ""
     assert robot_config.check_change(current, [("start_cell", "x")], enforcing=False).startswith(
         "start_cell must be")
-    assert robot_config.check_change(current, [("horizon", "x")], enforcing=False).startswith(
-        "cannot apply parameters")
+    assert robot_config.check_change(current, [("horizon", "x")], enforcing=False) == \
+        "horizon must be an integer, got 'x'"
 
 
 def test_unavailable_backend_falls_back_to_the_template():

@@ -59,3 +59,9 @@ MAX_LIST_LENGTH = 64
 MAX_PLAN_LENGTH = 2000
 MAX_COORDINATE = 10_000
 MAX_STEPS = 100_000
+
+#: What a PlanPath request may ask for: the planner refuses more (stl_planner.solver_pool
+#: RequestLimits), so a robot refuses a parameter beyond it (help_agent.parameters.BOUNDS).
+MAX_HORIZON = 1_000
+MAX_PLAN_TIME_LIMIT = 30.0
+PLAN_ENCODINGS: tuple[str, ...] = ("auto", "general", "compact")

@@ -70,7 +70,7 @@ def fleet_spec(helpers: int, horizon: int, llm_threads: int, pickers: int = 0) -
         robots.append(entry)
     return {"planner": {"enabled": True}, "simulator": {"enabled": False},
             "defaults": {"bidding_window": 300.0, "horizon": horizon, "max_attempts": 1,
-                         "planner_timeout": 300.0, "plan_time_limit": 120.0,
+                         "planner_timeout": 300.0, "plan_time_limit": 30.0,
                          "llm_threads": llm_threads},
             "robots": robots}
 

@@ -3,7 +3,10 @@
 For tests, benchmarks and the Experiment-2 trial runner: one rclpy node (own context, spun in a
 background thread) that subscribes to the request broadcast and to every robot's inboxes, state
 and events, and offers ``set_params``, ``reset_all``, ``raise_conflict`` and waiting helpers.
-It talks to the robots only through their public ROS interface.
+It talks to the robots only through their public ROS interface. With a ``signer`` (the
+fleet's operator key) it drives the robots through their signed ``~/control`` service
+(CONFIGURE, RESET), the one way that works in auth mode enforce; without one through
+set_parameters and ``~/reset``.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from help_msgs.msg import (
     HelpRequest,
     RobotState,
 )
+from help_msgs.srv import Control
 
 #: Parameters whose ROS type must be given explicitly (an empty list has no inferable type).
 _STRING_ARRAYS = frozenset({"tasks"})
@@ -76,6 +80,7 @@ class FleetClient:
         self._conflict_pubs = {}
         self._param_clients = {}
         self._reset_clients = {}
+        self._control_clients = {}
         #: robot -> the client's readers of its volatile protocol and event topics
         self._protocol_subs: dict[str, list[Any]] = {}
         for robot in self.robots:
@@ -99,6 +104,8 @@ class FleetClient:
                 SetParameters, f"/{robot}/{names.ROBOT_NODE_NAME}/set_parameters")
             self._reset_clients[robot] = n.create_client(
                 Trigger, f"/{robot}/{names.ROBOT_NODE_NAME}/reset")
+            self._control_clients[robot] = n.create_client(
+                Control, f"/{robot}/{names.ROBOT_NODE_NAME}/control")
         self.request_pub = n.create_publisher(HelpRequest, names.HELP_REQUESTS, PROTOCOL_QOS)
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(n)
@@ -278,9 +285,29 @@ class FleetClient:
 
     # ------------------------------------------------------------------ driving
 
-    def set_params(self, robot: str, *, call_timeout: float = 20.0, **values: Any) -> None:
-        """set_parameters on one robot; raises ValueError with the robot's reason if refused,
-        TimeoutError if no answer came within ``call_timeout`` s."""
+    def control(self, robot: str, command: int, argument: str = "", *,
+                timeout: float = 20.0) -> Any:
+        """One request to ``robot``'s ``~/control`` (signed when the client has a signer);
+        the response (success, message)."""
+        client = self._control_clients[robot]
+        request = Control.Request(command=command, argument=argument)
+        if self.signer is not None:
+            self.signer.sign(request, client.srv_name)
+        return self.call(client, request, timeout=timeout)
+
+    def set_params(self, robot: str, *, call_timeout: float = 20.0, signed: bool | None = None,
+                   **values: Any) -> None:
+        """Change parameters of one robot (a signed CONFIGURE with a signer, else
+        set_parameters; ``signed`` chooses explicitly); raises ValueError with the robot's
+        reason if refused, TimeoutError if no answer came within ``call_timeout`` s."""
+        if signed is None:
+            signed = self.signer is not None
+        if signed:
+            response = self.control(robot, Control.Request.CONFIGURE, json.dumps(values),
+                                    timeout=call_timeout)
+            if not response.success:
+                raise ValueError(f"{robot} refused {sorted(values)}: {response.message}")
+            return
         request = SetParameters.Request()
         for key, value in values.items():
             if key in _STRING_ARRAYS:
@@ -299,8 +326,12 @@ class FleetClient:
         with self.lock:
             before = {r: self.states[r].plan_revision for r in targets if r in self.states}
         for robot in targets:
-            if not self.call(self._reset_clients[robot], Trigger.Request()).success:
-                raise RuntimeError(f"{robot} refused the reset")
+            if self.signer is not None:
+                response = self.control(robot, Control.Request.RESET)
+            else:
+                response = self.call(self._reset_clients[robot], Trigger.Request())
+            if not response.success:
+                raise RuntimeError(f"{robot} refused the reset: {response.message}")
         self.wait_for(lambda: all(self.states[r].plan_revision > before.get(r, -1)
                                   for r in targets), timeout, "the states after the reset")
 
