@@ -7,22 +7,35 @@ the prefix cache live in ``help_agent.llm_service`` (tested without ROS); this n
 requests at the boundary, waits for each answer with a deadline and publishes the service's
 statistics as JSON on ``/llm/diagnostics``.
 
+Every request is answered (issue #27: 53 of 64 concurrent requests were never answered). Why
+they were lost: each service callback blocks its executor thread until its answer, so with 16
+threads the 17th request waited in the service's DDS reader, whose default history keeps only
+the last 10 requests; the rest were overwritten unseen. Now the executor has a thread for every
+request the queue can hold plus spare ones (a refusal takes a spare thread for microseconds),
+the service's reader keeps a deep history, the queue is bounded overall and per client (refused
+at once with the reason), and a queued request is answered TIMEOUT at its deadline even while
+the engine is busy with another (``LlmService.answer``).
+
     python -m help_agent.llm_node --ros-args -r __ns:=/llm -p n_threads:=2
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
 import threading
 import time
 
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from help_agent import llm_service
 from help_agent.llm import LanguageModelError, LlamaCppModel
+from help_agent.parameters import TEST_FAULTS_ENV
 from help_common import names
 from help_common.node_main import spin_node
 from help_common.qos import DIAGNOSTICS_QOS
@@ -31,12 +44,20 @@ from help_msgs.srv import Generate
 #: Extra seconds the service callback waits beyond the request's own deadline (the worker
 #: answers ``timeout`` itself; this only guards against a stuck engine).
 WAIT_MARGIN = 2.0
+#: Executor threads beyond the queue's capacity: they take refused requests off the wire.
+SPARE_THREADS = 8
+#: History of the service's request reader: requests that arrive while every thread is busy
+#: wait there instead of overwriting each other (the default keeps 10).
+REQUEST_DEPTH = 1000
+#: TEST ONLY model_path (with the test flag): ``llm_service.StandInEngine``, no model needed.
+STAND_IN_MODEL = "test:stand-in"
 
 PARAMETERS = {
     "model_path": ("", "GGUF model ('' = Gemma 3 270M from its PyPI package)"),
     "n_ctx": (2048, "llama.cpp context length (one prompt at a time)"),
     "n_threads": (0, "llama.cpp threads (0 = every core)"),
     "max_queue": (64, "requests waiting at most; more are refused"),
+    "max_per_client": (16, "requests of one client_id waiting at most; more are refused"),
     "cache_entries": (16, "prompt prefixes whose KV state is kept (LRU)"),
     "cache_mb": (512, "memory for saved prefix states (MiB)"),
     "memo_entries": (256, "greedy answers remembered by request (0 = off)"),
@@ -60,31 +81,49 @@ class LlmNode(Node):
         self.default_max_tokens = int(p["default_max_tokens"])
         if self.default_timeout <= 0 or self.max_timeout < self.default_timeout:
             raise SystemExit("llm_node: need 0 < default_timeout <= max_timeout")
+        max_queue, max_per_client = int(p["max_queue"]), int(p["max_per_client"])
+        if max_queue < 1 or max_per_client < 1:
+            raise SystemExit("llm_node: need max_queue >= 1 and max_per_client >= 1")
+        #: one thread per request that can wait (queued + the one served) plus spare ones
+        self.executor_threads = max_queue + 1 + SPARE_THREADS
         started = time.perf_counter()
-        try:
-            model = LlamaCppModel(str(p["model_path"]) or None, n_ctx=int(p["n_ctx"]),
-                                  n_threads=int(p["n_threads"]) or None)
-        except LanguageModelError as exc:
-            raise SystemExit(f"llm_node: {exc}") from None
+        model = self._load_model(p)
         self.model_name = model.name
         self.service = llm_service.LlmService(
-            model, max_queue=int(p["max_queue"]), cache_entries=int(p["cache_entries"]),
+            model, max_queue=max_queue, cache_entries=int(p["cache_entries"]),
             cache_bytes=int(p["cache_mb"]) * 1024 * 1024,
-            memo_entries=max(0, int(p["memo_entries"])))
+            memo_entries=max(0, int(p["memo_entries"])), max_per_client=max_per_client)
         group = ReentrantCallbackGroup()
         self._diag_pub = self.create_publisher(String, names.LLM_DIAGNOSTICS, DIAGNOSTICS_QOS)
+        qos = QoSProfile(depth=REQUEST_DEPTH, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE)
         self._srv = self.create_service(Generate, names.LLM_SERVICE, self._on_generate,
-                                        callback_group=group)
-        self._diag_timer = self.create_timer(float(p["diagnostics_period"]), self._publish_stats)
+                                        qos_profile=qos, callback_group=group)
+        # its own group: the diagnostics never wait behind blocked service callbacks
+        self._diag_timer = self.create_timer(float(p["diagnostics_period"]), self._publish_stats,
+                                             callback_group=MutuallyExclusiveCallbackGroup())
         self._in_flight = 0
         self._lock = threading.Lock()
         self.get_logger().info(
             f"serving {model.name} on {names.LLM_SERVICE} (loaded in "
             f"{time.perf_counter() - started:.1f} s)")
 
+    def _load_model(self, p: dict):
+        if str(p["model_path"]) == STAND_IN_MODEL:
+            if os.environ.get(TEST_FAULTS_ENV, "") != "1":
+                raise SystemExit(f"llm_node: model_path {STAND_IN_MODEL} needs "
+                                 f"{TEST_FAULTS_ENV}=1")
+            return llm_service.StandInEngine()
+        try:
+            return LlamaCppModel(str(p["model_path"]) or None, n_ctx=int(p["n_ctx"]),
+                                 n_threads=int(p["n_threads"]) or None)
+        except LanguageModelError as exc:
+            raise SystemExit(f"llm_node: {exc}") from None
+
     def _on_generate(self, request: Generate.Request,
                      response: Generate.Response) -> Generate.Response:
-        timeout = float(request.timeout) or self.default_timeout
+        timeout = float(request.timeout)
+        timeout = timeout if math.isfinite(timeout) and timeout > 0 else self.default_timeout
         req = llm_service.Request(
             client_id=str(request.client_id), prefix=str(request.prefix),
             suffix=str(request.suffix), grammar=str(request.grammar),
@@ -95,12 +134,9 @@ class LlmNode(Node):
             self._in_flight += 1
         try:
             ticket = self.service.submit(req)
-            result = ticket.wait(req.timeout + WAIT_MARGIN)
-            if result is None:
-                self.service.cancel(ticket)
-                result = llm_service.Result(llm_service.TIMEOUT,
-                                            error="no answer from the model in time",
-                                            queue_length=ticket.queue_length)
+            result = self.service.answer(ticket, WAIT_MARGIN)
+        except Exception as exc:  # noqa: BLE001 - a request is answered, never left unanswered
+            result = llm_service.Result(llm_service.ERROR, error=f"{type(exc).__name__}: {exc}")
         finally:
             with self._lock:
                 self._in_flight -= 1
@@ -136,7 +172,8 @@ class LlmNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     spin_node(LlmNode, args, before_destroy=lambda node: node.close(),
-              executor_factory=lambda node: MultiThreadedExecutor(num_threads=16))
+              executor_factory=lambda node: MultiThreadedExecutor(
+                  num_threads=node.executor_threads))
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ prefix it has seen evaluates only the per-call suffix (~0.5 s). This module hold
 except ROS, so it is tested with a fake engine:
 
 * ``FairQueue``: per-client FIFO queues served round-robin, so one chatty robot cannot starve
-  the others; bounded in size.
+  the others; bounded in size overall and per client (a flood of one client is refused,
+  "per-client limit", while the others still get in).
 * ``PrefixCache``: saved engine states keyed by prefix text, LRU by count and bytes, so
   interleaved requests of different robots and prompt kinds do not evict each other.
 * ``AnswerMemo``: greedy (temperature 0) answers keyed by the whole request, so robots of one
@@ -15,7 +16,9 @@ except ROS, so it is tested with a fake engine:
   function of its prompt, so the answer is the one the model would give again.
 * ``LlmService``: one worker thread that takes the next request, answers ``timeout`` if its
   deadline passed while queued (or stops the generation when it passes meanwhile), restores or
-  evaluates its prefix, compiles its grammar once, completes, and keeps statistics.
+  evaluates its prefix, compiles its grammar once (compiled grammars LRU-bounded), completes,
+  and keeps statistics. ``answer`` is how a caller waits: every request gets a result by its
+  deadline (plus a margin only when the engine is mid-generation), queued or not.
 
 The engine (``Engine`` protocol) is ``help_agent.llm.LlamaCppModel`` in the node.
 """
@@ -38,6 +41,8 @@ MAX_PROMPT_CHARS = 60_000
 MAX_GRAMMAR_CHARS = 60_000
 MAX_STOP_STRINGS = 8
 MAX_CLIENT_ID = 64
+#: Compiled grammars (and grammar errors) kept, least recently used evicted first.
+GRAMMAR_ENTRIES = 32
 
 
 @dataclass(frozen=True)
@@ -144,20 +149,42 @@ def validate(request: Request) -> str:
 class FairQueue:
     """Per-client FIFO queues served round-robin (a client's next request waits its turn)."""
 
-    def __init__(self, max_size: int = 64) -> None:
+    def __init__(self, max_size: int = 64, max_per_client: int | None = None) -> None:
         self.max_size = max_size
+        self.max_per_client = max_size if max_per_client is None else max_per_client
         self._queues: OrderedDict[str, deque[Ticket]] = OrderedDict()
         self._size = 0
 
     def __len__(self) -> int:
         return self._size
 
-    def push(self, ticket: Ticket) -> bool:
-        """Queue ``ticket``; ``False`` when the queue is full."""
+    def refusal(self, ticket: Ticket) -> str:
+        """Why ``ticket`` cannot be queued now ('' when it can)."""
         if self._size >= self.max_size:
+            return f"queue full ({self.max_size} requests)"
+        queued = len(self._queues.get(ticket.request.client_id, ()))
+        if queued >= self.max_per_client:
+            return (f"per-client limit ({self.max_per_client} requests of "
+                    f"{ticket.request.client_id!r} queued)")
+        return ""
+
+    def push(self, ticket: Ticket) -> bool:
+        """Queue ``ticket``; ``False`` when the queue (or the client's share) is full."""
+        if self.refusal(ticket):
             return False
         self._queues.setdefault(ticket.request.client_id, deque()).append(ticket)
         self._size += 1
+        return True
+
+    def remove(self, ticket: Ticket) -> bool:
+        """Take ``ticket`` out of the queue; ``False`` when it is not queued (any more)."""
+        items = self._queues.get(ticket.request.client_id)
+        if not items or ticket not in items:
+            return False
+        items.remove(ticket)
+        if not items:
+            del self._queues[ticket.request.client_id]
+        self._size -= 1
         return True
 
     def pop(self) -> Ticket | None:
@@ -268,15 +295,17 @@ class LlmService:
     def __init__(self, engine: Engine, *, max_queue: int = 64, cache_entries: int = 16,
                  cache_bytes: int = 512 * 1024 * 1024, min_prefix_tokens: int = 32,
                  memo_entries: int = 256, clock: Callable[[], float] = time.monotonic,
-                 window: int = 200) -> None:
+                 window: int = 200, max_per_client: int | None = None,
+                 grammar_entries: int = GRAMMAR_ENTRIES) -> None:
         self.engine = engine
         self.clock = clock
         self.min_prefix_tokens = min_prefix_tokens
         self.cache = PrefixCache(cache_entries, cache_bytes)
         self.memo = AnswerMemo(memo_entries)
-        self._queue = FairQueue(max_queue)
-        self._grammars: dict[str, Any] = {}
-        self._grammar_errors: dict[str, str] = {}
+        self._queue = FairQueue(max_queue, max_per_client)
+        self.grammar_entries = max(1, int(grammar_entries))
+        self._grammars: OrderedDict[str, Any] = OrderedDict()
+        self._grammar_errors: OrderedDict[str, str] = OrderedDict()
         self._cond = threading.Condition()
         self._stopping = False
         self._busy: Ticket | None = None
@@ -305,8 +334,10 @@ class LlmService:
                     remembered.queue_length = ticket.queue_length
                     self._finish(ticket, remembered)
                     return ticket
-            if not problem and not self._queue.push(ticket):
-                problem = f"queue full ({self._queue.max_size} requests)"
+            if not problem:
+                problem = self._queue.refusal(ticket)
+            if not problem:
+                self._queue.push(ticket)
             if problem:
                 self._finish(ticket, Result(REFUSED, error=problem,
                                             queue_length=ticket.queue_length))
@@ -317,6 +348,35 @@ class LlmService:
     def cancel(self, ticket: Ticket) -> None:
         """The caller gave up: skip the request if it is still queued, cut it if it runs."""
         ticket.cancelled = True
+
+    def expire(self, ticket: Ticket) -> bool:
+        """Answer a still queued ``ticket`` TIMEOUT now (its deadline passed while the engine
+        served others); ``False`` when it is not queued (answered, or being served)."""
+        with self._cond:
+            if ticket.done.is_set() or not self._queue.remove(ticket):
+                return False
+            waited = self.clock() - ticket.received
+            self._finish(ticket, Result(
+                TIMEOUT, error=f"deadline passed after {waited:.2f} s in the queue",
+                queue_seconds=waited, queue_length=ticket.queue_length))
+            return True
+
+    def answer(self, ticket: Ticket, margin: float = 2.0) -> Result:
+        """Wait for ``ticket``'s result: by its deadline, or TIMEOUT then (queued: at once;
+        mid-generation: the engine is told to stop and gets ``margin`` seconds to do so).
+
+        Why here and not in the worker: the worker is busy with one generation while the
+        deadlines of queued requests pass; their callers must not wait for it."""
+        result = ticket.wait(max(0.0, ticket.deadline - self.clock()))
+        if result is not None:
+            return result
+        self.expire(ticket)
+        self.cancel(ticket)
+        result = ticket.wait(margin)
+        if result is None:
+            result = Result(TIMEOUT, error="no answer from the model in time",
+                            queue_length=ticket.queue_length)
+        return result
 
     def stats(self) -> dict[str, Any]:
         """Queue length, busy flag, latency summary, counts and cache figures (diagnostics)."""
@@ -332,6 +392,7 @@ class LlmService:
                                  "bytes": self.cache.bytes, "evictions": self.cache.evictions},
                 "memo": {"entries": len(self.memo), "hits": self.prefix_counts["memo"]},
                 "grammars": len(self._grammars),
+                "per_client_limit": self._queue.max_per_client,
                 "tokens": dict(self.served_tokens),
                 "latency_s": _summary(lat),
                 "queue_wait_s": _summary(waits),
@@ -389,16 +450,21 @@ class LlmService:
                 self._finish(ticket, result)
 
     def _grammar(self, gbnf: str) -> Any:
+        """The compiled grammar (LRU-bounded: every client may send grammars of its own)."""
         if gbnf in self._grammar_errors:
+            self._grammar_errors.move_to_end(gbnf)
             raise ValueError(self._grammar_errors[gbnf])
         compiled = self._grammars.get(gbnf)
         if compiled is None:
             try:
                 compiled = self.engine.compile_grammar(gbnf)
             except Exception as exc:  # noqa: BLE001 - remembered: a bad grammar fails fast
-                self._grammar_errors[gbnf] = f"{type(exc).__name__}: {exc}"
+                _bounded_put(self._grammar_errors, gbnf, f"{type(exc).__name__}: {exc}",
+                             self.grammar_entries)
                 raise ValueError(self._grammar_errors[gbnf]) from None
-            self._grammars[gbnf] = compiled
+            _bounded_put(self._grammars, gbnf, compiled, self.grammar_entries)
+        else:
+            self._grammars.move_to_end(gbnf)
         return compiled
 
     def _prepare_prefix(self, prefix: str) -> tuple[str, int]:
@@ -462,6 +528,55 @@ class LlmService:
         with self._cond:
             self.memo.put(req, result)
         return result
+
+
+def _bounded_put(items: OrderedDict, key: Any, value: Any, limit: int) -> None:
+    items[key] = value
+    items.move_to_end(key)
+    while len(items) > limit:
+        items.popitem(last=False)
+
+
+class StandInEngine:
+    """TEST ONLY: an ``Engine`` without a model (llm_node ``model_path:=test:stand-in`` under
+    the test flag), each token ``step`` seconds, so queueing can be tested through the real
+    node on any machine."""
+
+    name = "stand-in"
+
+    def __init__(self, step: float = 0.05) -> None:
+        self.step = step
+        self._live: list[int] = []
+
+    def tokenize_prompt(self, text: str) -> list[int]:
+        return [ord(c) % 256 for c in text]
+
+    def live_tokens(self) -> Sequence[int]:
+        return self._live
+
+    def evaluate_prefix(self, tokens: Sequence[int]) -> int:
+        self._live = list(tokens)
+        return len(self._live)
+
+    def save_prefix_state(self) -> tuple[Any, int]:
+        return list(self._live), len(self._live)
+
+    def load_prefix_state(self, state: Any, tokens: Sequence[int]) -> None:
+        self._live = list(state)
+
+    def compile_grammar(self, gbnf: str) -> Any:
+        return gbnf
+
+    def complete(self, prompt: str, *, grammar: Any, max_tokens: int, stop: Sequence[str],
+                 temperature: float, seed: int | None,
+                 should_stop: Callable[[], bool]) -> Completion:
+        tokens = self.tokenize_prompt(prompt)
+        done = 0
+        while done < max_tokens and not should_stop():
+            time.sleep(self.step)
+            done += 1
+        self._live = tokens
+        return Completion(" yes" * done, len(tokens), len(tokens), done, done < max_tokens)
 
 
 def _summary(values: Sequence[float]) -> dict[str, float]:

@@ -21,14 +21,15 @@ node's steady clock), so the unit tests drive the agent with a fake clock and a 
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from help_agent import planning
+from help_agent import plan_check, planning
 from help_agent.protocol import (
     FinalConfig,
     HelperReply,
@@ -49,8 +50,11 @@ from help_agent.reasoning import (
     RequestInfo,
     RobotProfile,
 )
+from help_common.capabilities import ability_of
 from help_common.constants import Decision, PlanStatus, RobotStatus
+from help_common.rate_limit import KeyedLimiter
 from help_common.types import Cell, Offer
+from help_common.validation import DropLog
 
 #: Finished requester sessions kept (to answer late acks and duplicates), oldest evicted.
 MAX_FINISHED_SESSIONS = 32
@@ -58,10 +62,37 @@ MAX_FINISHED_SESSIONS = 32
 MAX_OPEN_REQUESTS = 8
 #: Conflict ids remembered (the detector re-reports a persisting conflict under its id).
 MAX_CONFLICTS = 256
+#: A known conflict re-reported after its help round ended is asked again no sooner than this
+#: (and two bidding windows) after that round began; ``conflict_duplicate`` is logged at most
+#: once per ``DUPLICATE_LOG_S`` per conflict while nothing is done about it.
+DUPLICATE_RETRY_S = 10.0
+DUPLICATE_LOG_S = 10.0
 #: Answered requests the helper remembers.
 ANSWER_MEMORY = 512
 #: Scheduled actions at most (test offer delays, retries of own planning).
 MAX_SCHEDULED = 256
+#: Cells remembered per other robot, to check the helper_cell of its offers against.
+SEEN_CELLS = 64
+#: Requesters whose request rate is tracked (least recently seen forgotten first).
+MAX_TRACKED_REQUESTERS = 256
+
+
+@dataclass(frozen=True)
+class IntakeConfig:
+    """Bounds on the work other robots' help requests may cause here (issue #27: a signed
+    flood from one compromised robot must not starve genuine rounds).
+
+    Each requester has a token bucket (``rate`` requests/s sustained, ``burst`` at once); at
+    most one request per requester is priced at a time (a newer one supersedes it); at most
+    ``max_pricing`` requesters are priced at once, others are declined "busy"."""
+
+    rate: float = 1.0
+    burst: int = 4
+    max_pricing: int = 4
+
+    def __post_init__(self) -> None:
+        if not self.rate > 0 or self.burst < 1 or self.max_pricing < 1:
+            raise ValueError("intake needs rate > 0, burst >= 1 and max_pricing >= 1")
 
 
 
@@ -133,6 +164,7 @@ class PeerState:
     plan_step: int = 0
     plan_revision: int = 0
     carrying: bool = False
+    capabilities: str = ""          # its own published capabilities ('' = unknown)
 
 
 @dataclass(frozen=True)
@@ -147,6 +179,7 @@ class PlanOutcome:
     tau_help: int = 0
     tau_new: int = 0
     solve_seconds: float = 0.0
+    orig_path: list[Cell] = field(default_factory=list)   # X_orig (help plans only)
 
 
 # --------------------------------------------------------------------------- effects
@@ -235,6 +268,10 @@ class AgentConfig:
     session: SessionConfig = field(default_factory=SessionConfig)
     planner_wait: float = 5.0     # how long an offer waits for an undiscovered planner (s)
     helper_silence: float = 8.0   # s without a state from a committed helper: it is gone
+    #: check every planner answer and every peer's offer (plan_check); off only for tests
+    #: whose stand-in planner answers no real plans
+    check_plans: bool = True
+    intake: IntakeConfig = field(default_factory=IntakeConfig)
 
 
 @dataclass
@@ -253,6 +290,16 @@ class OfferedHelp:
 #: Seconds the world must show a blocking request's conflict cell clear (no pallet there, the
 #: committed helper not carrying it) before the requester closes the request itself.
 CLEARED_GRACE = 5.0
+
+
+@dataclass
+class _Pricing:
+    """The one request of a requester this robot is pricing (reasoning / planner calls in
+    flight), and the newer one of the same requester that supersedes it, if any."""
+
+    msg: RequestIn
+    calls: int = 0                       # reasoning jobs and planner calls in flight
+    next: RequestIn | None = None        # started once the work in flight has returned
 
 
 @dataclass
@@ -276,6 +323,7 @@ class RobotAgent:
                                   finals=_final_config(config.session))
         self.requests: OrderedDict[str, _Request] = OrderedDict()
         self._conflicts_seen: OrderedDict[str, str] = OrderedDict()
+        self._conflict_times: dict[str, list[float]] = {}   # key -> [round began, logged]
         self._pending: dict[int, Callable[..., None]] = {}
         self._scheduled: list[tuple[float, int, Callable[[], None]]] = []
         self._held_offers: list[dict] = []
@@ -293,6 +341,15 @@ class RobotAgent:
         self._help_done: tuple[str, int] | None = None
         self._plan_token = 0
         self._replanned_revision = -1   # own plan revision a refused-plan re-plan was made for
+        self._limiter = self._make_limiter(config.intake)
+        self._pricing: dict[str, _Pricing] = {}   # requester -> its request being priced
+        self._job_of: dict[int, _Pricing] = {}    # token in flight -> the pricing it serves
+        self._job: _Pricing | None = None         # the pricing whose continuation runs now
+        self.intake_drops = DropLog()
+        self.plan_checks_failed = 0     # planner answers that failed plan_check.check_plan
+        self.offers_refused = 0         # peers' offers that failed plan_check.check_offer
+        self.offer_drops = DropLog()    # when a refused offer is worth an event line
+        self._seen: dict[str, deque[tuple[float, Cell]]] = {}  # robot -> (when, cell) seen
         self.crashing = False
         self.plan_revision = 0
         self._reset_state()
@@ -316,6 +373,9 @@ class RobotAgent:
         self.cfg = config
         self.grid = grid
         self.helper.final_config = _final_config(config.session)
+        if (config.intake.rate, config.intake.burst) != (self._limiter.rate,
+                                                         self._limiter.burst):
+            self._limiter = self._make_limiter(config.intake)
         if reset:
             return self.reset(why, now, nonce)
         return self._drain()
@@ -331,10 +391,13 @@ class RobotAgent:
         self._send_ack(failed)
         self._out.append(ForgetCalls())
         self._pending.clear()
+        self._pricing.clear()
+        self._job_of.clear()
         self._scheduled.clear()
         self._held_offers.clear()
         self.requests.clear()
         self._conflicts_seen.clear()
+        self._conflict_times.clear()
         self._heard.clear()
         self.helper.release_all()
         if failed.kind is Reply.ACK:
@@ -496,6 +559,7 @@ class RobotAgent:
         for rid in [k for k in self._progress if k not in world and k not in self._watched]:
             del self._progress[rid]
         self._world = world
+        self._note_seen(robots, now)
         self._check_help_done()
         self._check_conflicts_cleared(now)
         if refused and self._replanned_revision != self.plan_revision:
@@ -519,7 +583,10 @@ class RobotAgent:
         """A planner answer (or a timeout / failure with ``outcome`` None)."""
         self._now = now
         then = self._pending.pop(token, None)
-        if then is not None:
+        job = self._job_of.pop(token, None)
+        if job is not None:
+            self._continue_pricing(job, lambda: then(outcome, error) if then else None)
+        elif then is not None:
             then(outcome, error)
         return self._drain()
 
@@ -527,10 +594,18 @@ class RobotAgent:
         """A reasoning result (``error`` set when the reasoning raised)."""
         self._now = now
         then = self._pending.pop(token, None)
+        job = self._job_of.pop(token, None)
         if then is None:
+            if job is not None:
+                self._continue_pricing(job, lambda: None)
             return self._drain()
         if error:
             self._log("reasoning_failed", error=error)
+            if job is not None:
+                self._continue_pricing(job, lambda: self._decline(
+                    job.msg, f"reasoning failed: {error}"[:200]))
+        elif job is not None:
+            self._continue_pricing(job, lambda: then(result))
         else:
             then(result)
         return self._drain()
@@ -547,13 +622,16 @@ class RobotAgent:
         key = c.conflict_id or f"cell-{c.cell[0]}-{c.cell[1]}"
         if key in self._conflicts_seen:
             # the detector re-reports while it persists; a robot that restarted has forgotten
-            # the id and asks (a known conflict whose round failed is not asked again here)
+            # the id and asks. A known one is not dropped silently: it is logged and, once its
+            # round is over with the robot still blocked, asked again (no person needed).
             self._conflicts_seen.move_to_end(key)
-            return self._drain()
+            if not self._ask_again(key, now):
+                return self._drain()
         if sum(1 for r in self.requests.values() if r.session.active) >= MAX_OPEN_REQUESTS:
             self._log("ignored", what="too many open requests", conflict_id=key)
             return self._drain()
         self._remember_conflict(key, "")
+        self._conflict_times[key] = [now, -math.inf]
         conflict = ConflictInfo(key, c.description, c.object_type, tuple(c.cell),
                                 int(c.duration))
         if not self.grid.is_free(conflict.cell):
@@ -601,8 +679,58 @@ class RobotAgent:
             self._log("ignored", what="offer for an unknown request",
                       request_id=offer.request_id, helper_id=offer.helper_id)
             return self._drain()
+        offer = self._checked_offer(req, offer)
         self._apply(req, req.session.on_offer(offer, now))
         return self._drain()
+
+    def _checked_offer(self, req: _Request, offer: Offer) -> Offer:
+        """``offer``, or a decline in its place when it contradicts what this robot knows of
+        its sender (``plan_check.check_offer``): never awarded, and the round need not wait
+        for it. A genuine robot that lies (tau 0/0, cannot lift) is caught here."""
+        session = req.session
+        if (not self.cfg.check_plans or not offer.can_help
+                or offer.request_id != session.request_id or offer.attempt != session.attempt):
+            return offer                  # nothing to check, or the session ignores it
+        peer = self._world.get(offer.helper_id)
+        required = [a for a in (ability_of(p) for p in req.fields["required_capabilities"])
+                    if a]
+        problem = plan_check.check_offer(
+            offer, self.grid, session.conflict_cell,
+            seen_cells=self._seen_since(offer.helper_id, session.opened_at),
+            capabilities=peer.capabilities if peer is not None else "", required=required)
+        if not problem:
+            return offer
+        self.offers_refused += 1
+        reason = (plan_check.OFFER_CHECK_PREFIX + problem)[:300]
+        report = self.offer_drops.drop("help/offers", offer.helper_id, self._now,
+                                       kind="offer check")
+        if report is not None:
+            self._log("offer_refused", request_id=offer.request_id, helper_id=offer.helper_id,
+                      attempt=offer.attempt, tau_help=offer.tau_help, tau_new=offer.tau_new,
+                      reason=reason, count=report, total=self.offers_refused)
+        return dataclasses.replace(offer, can_help=False, decline_reason=reason)
+
+    def _note_seen(self, robots: Sequence[PeerState], now: float) -> None:
+        """Remember where the world showed each other robot lately (cell changes only,
+        ``SEEN_CELLS`` per robot, robots gone from the world forgotten)."""
+        present = set()
+        for r in robots:
+            if r.robot_id == self.robot_id:
+                continue
+            present.add(r.robot_id)
+            trail = self._seen.setdefault(r.robot_id, deque(maxlen=SEEN_CELLS))
+            cell = (int(r.cell[0]), int(r.cell[1]))
+            if not trail or trail[-1][1] != cell:
+                trail.append((now, cell))
+        for rid in [k for k in self._seen if k not in present]:
+            del self._seen[rid]
+
+    def _seen_since(self, robot_id: str, since: float) -> list[Cell]:
+        """Cells the world showed ``robot_id`` at from ``since`` on (with the cell it stood
+        on then); empty when the world never showed it."""
+        trail = list(self._seen.get(robot_id, ()))
+        first = next((i for i, (t, _) in enumerate(trail) if t >= since), len(trail))
+        return [cell for _, cell in trail[max(first - 1, 0):]]
 
     def on_ack(self, ack: AckIn, now: float) -> list[Effect]:
         self._now = now
@@ -682,11 +810,39 @@ class RobotAgent:
         while len(finished) > MAX_FINISHED_SESSIONS:
             del self.requests[finished.pop(0)]
 
+    def _ask_again(self, key: str, now: float) -> bool:
+        """A re-sent known conflict: True to start a new help round for it, else log
+        ``conflict_duplicate`` (rate-limited) with why nothing is done now.
+
+        A new round needs: no request of this robot open or being priced, this robot not
+        committed to help another, and the last round for it begun at least
+        ``DUPLICATE_RETRY_S`` (and two bidding windows) ago, which also covers an assessment
+        (need_help) still in flight. The detector only re-reports a conflict that still blocks.
+        """
+        times = self._conflict_times.setdefault(key, [-math.inf, -math.inf])
+        retry = max(DUPLICATE_RETRY_S, 2.0 * float(self.cfg.session.bidding_window))
+        request_id = self._conflicts_seen.get(key, "")
+        if any(r.session.active for r in self.requests.values()):
+            why = "a request is open"
+        elif self.helper.busy:
+            why = "committed to help another robot"
+        elif now - times[0] < retry:
+            why = f"its last round began less than {retry:.0f} s ago"
+        else:
+            self._log("conflict_duplicate", conflict_id=key, request_id=request_id,
+                      action="new_round")
+            return True
+        if now - times[1] >= DUPLICATE_LOG_S:
+            times[1] = now
+            self._log("conflict_duplicate", conflict_id=key, request_id=request_id,
+                      action="none", why=why)
+        return False
+
     def _remember_conflict(self, key: str, request_id: str) -> None:
         self._conflicts_seen[key] = request_id
         self._conflicts_seen.move_to_end(key)
         while len(self._conflicts_seen) > MAX_CONFLICTS:
-            self._conflicts_seen.popitem(last=False)
+            self._conflict_times.pop(self._conflicts_seen.popitem(last=False)[0], None)
 
     # ================================================================= helper side
 
@@ -703,6 +859,8 @@ class RobotAgent:
         return ""
 
     def on_request(self, msg: RequestIn, now: float) -> list[Effect]:
+        """Admit a help request (rate limit, one pricing per requester, a bound on pricings
+        in all), then price it: reasoning, then the planner, then an offer or a decline."""
         self._now = now
         if msg.requester_id == self.robot_id or self.crashing:
             return self._drain()
@@ -710,13 +868,61 @@ class RobotAgent:
             self._log("ignored", what="duplicate request", request_id=msg.request_id,
                       attempt=msg.attempt, requester_id=msg.requester_id)
             return self._drain()
+        if not self._limiter.allow(msg.requester_id, now):
+            self._intake_drop(msg, "rate limit")            # not answered, not remembered
+            return self._drain()
+        job = self._pricing.get(msg.requester_id)
+        if job is not None:
+            # the newer request supersedes: the work in flight is discarded when it returns
+            older = job.next or job.msg
+            self._intake_drop(older, "superseded")
+            self._decline(older, f"superseded by {msg.request_id} (attempt {msg.attempt})")
+            self.helper.reserve(msg.request_id, msg.requester_id, msg.attempt)
+            job.next = msg
+            return self._drain()
+        if len(self._pricing) >= self.cfg.intake.max_pricing:
+            self.helper.reserve(msg.request_id, msg.requester_id, msg.attempt)
+            self._intake_drop(msg, "busy")
+            self._decline(msg, f"busy: pricing {len(self._pricing)} other requests")
+            return self._drain()
+        self._price(msg)
+        return self._drain()
+
+    def _intake_drop(self, msg: RequestIn, reason: str) -> None:
+        """Count a request not priced; an event once per requester and reason a minute."""
+        report = self.intake_drops.drop("help/requests", msg.requester_id, self._now,
+                                        kind=reason)
+        if report is not None:
+            self._log("request_dropped", reason=reason, requester_id=msg.requester_id,
+                      request_id=msg.request_id, attempt=msg.attempt, count=report,
+                      total=self.intake_drops.total)
+
+    def _continue_pricing(self, job: _Pricing, step: Callable[[], None]) -> None:
+        """A call of ``job`` returned: run ``step`` (its continuation) unless the pricing was
+        superseded or forgotten; once nothing of it is in flight, start its successor."""
+        job.calls -= 1
+        current = self._pricing.get(job.msg.requester_id) is job
+        if current and job.next is None:
+            self._job = job
+            try:
+                step()
+            finally:
+                self._job = None
+        if job.calls > 0 or not current:
+            return
+        del self._pricing[job.msg.requester_id]
+        if job.next is not None:
+            self._price(job.next)
+
+    def _price(self, msg: RequestIn) -> None:
+        """Start pricing ``msg`` (declined at once when this robot cannot help now)."""
         self.helper.reserve(msg.request_id, msg.requester_id, msg.attempt)
         self._log("request_received", request_id=msg.request_id, attempt=msg.attempt,
                   requester_id=msg.requester_id, cell=list(msg.conflict_cell))
         unavailable = self.unavailable()
         if unavailable:
             self._decline(msg, unavailable)
-            return self._drain()
+            return
         requester = self._world.get(msg.requester_id)
         try:
             site = planning.help_site(
@@ -726,7 +932,7 @@ class RobotAgent:
                 helper_cell=self.cell)
         except ValueError as exc:
             self._decline(msg, str(exc))
-            return self._drain()
+            return
         info = RequestInfo(msg.request_id, msg.requester_id, msg.description,
                            msg.conflict_description, tuple(msg.conflict_cell),
                            tuple(msg.required_capabilities), msg.requester_capabilities)
@@ -742,9 +948,13 @@ class RobotAgent:
             return answer, reasoner.help_stl(info, answer, profile, site=site,
                                              regions=regions)
 
-        self._think(work, lambda result: self._after_can_help(msg, site, distance, *result),
-                    "can_help")
-        return self._drain()
+        job = self._pricing[msg.requester_id] = _Pricing(msg)
+        self._job = job
+        try:
+            self._think(work, lambda result: self._after_can_help(msg, site, distance,
+                                                                  *result), "can_help")
+        finally:
+            self._job = None
 
     def _after_can_help(self, msg: RequestIn, site: HelpSite, distance: int | None,
                         answer: HelpAnswer, stl: HelpStl | None) -> None:
@@ -825,6 +1035,10 @@ class RobotAgent:
             self.crashing = True
             self._log("test_crash", request_id=fields["request_id"])
             self._out.append(Crash(0.3))
+
+    @staticmethod
+    def _make_limiter(intake: IntakeConfig) -> KeyedLimiter:
+        return KeyedLimiter(intake.rate, intake.burst, MAX_TRACKED_REQUESTERS)
 
     def _decline(self, msg: RequestIn, reason: str, *, distance: int | None = None,
                  plan_status: int = PlanStatus.NONE, help_stl: str = "",
@@ -1093,14 +1307,48 @@ class RobotAgent:
               then: Callable[[PlanOutcome | None, str], None], wait: float | None = None
               ) -> None:
         token = next(self._tokens)
-        self._pending[token] = then
+        self._pending[token] = self._checked(then, start, spec, help_spec, regions, what)
+        self._count_for_job(token)
         self._out.append(CallPlanner(token, tuple(start), spec, help_spec, dict(regions), what,
                                      self.cfg.planner_wait if wait is None else wait))
+
+    def _checked(self, then: Callable[[PlanOutcome | None, str], None], start: Cell,
+                 spec: str, help_spec: str, regions: dict, what: str
+                 ) -> Callable[[PlanOutcome | None, str], None]:
+        """``then``, called with an 'error' outcome instead of a plan that fails the plan
+        check: the planner's word is not taken for it (a second server under its name, a
+        bug), and a failed check takes the path of any other planner error."""
+        if not self.cfg.check_plans:
+            return then
+        start, regions = tuple(start), dict(regions)
+
+        def checked(outcome: PlanOutcome | None, error: str) -> None:
+            if outcome is not None and outcome.status == "optimal":
+                problem = plan_check.check_plan(outcome, self.grid, start, spec, help_spec,
+                                                regions)
+                if problem:
+                    self.plan_checks_failed += 1
+                    reason = (plan_check.PLAN_CHECK_PREFIX + problem)[:300]
+                    self._log("plan_check_failed", what=what, reason=reason,
+                              start=list(start), length=len(outcome.path),
+                              count=self.plan_checks_failed)
+                    outcome = PlanOutcome("error", reason, [])
+                    error = reason
+            then(outcome, error)
+
+        return checked
 
     def _think(self, work: Callable[[], Any], then: Callable[[Any], None], what: str) -> None:
         token = next(self._tokens)
         self._pending[token] = then
+        self._count_for_job(token)
         self._out.append(Think(token, work, what))
+
+    def _count_for_job(self, token: int) -> None:
+        """A call made while a pricing's continuation runs belongs to that pricing."""
+        if self._job is not None:
+            self._job_of[token] = self._job
+            self._job.calls += 1
 
     def _after(self, delay: float, action: Callable[[], None]) -> None:
         if len(self._scheduled) >= MAX_SCHEDULED:

@@ -179,3 +179,71 @@ def _one_diagnostics(domain: int, timeout: float = 30.0) -> dict:
         executor.shutdown()
         node.destroy_node()
         context.try_shutdown()
+
+
+def test_a_burst_far_beyond_the_queue_is_answered_request_by_request(process_group,
+                                                                     ros_domain):
+    """Issue #27: 64 concurrent long requests left 53 unanswered. Here 60 concurrent requests
+    from 6 clients (a queue of 40, 8 per client) through the real node with its test stand-in
+    model: every one is answered (OK, TIMEOUT at its deadline, or REFUSED with the reason), and
+    soon. Before the fix 41 callbacks blocked 16 executor threads and the DDS history of 10
+    overwrote the rest."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from help_common import names
+    from help_msgs.srv import Generate
+    from warehouse_testing import TestNode, predicate, wait_for
+
+    proc = process_group.start(
+        "llm_node", [sys.executable, "-m", "help_agent.llm_node", "--ros-args", "-r",
+                     "__ns:=/llm", "-p", "model_path:=test:stand-in", "-p", "max_queue:=40",
+                     "-p", "max_per_client:=8"],
+        env={**process_group.env, "WAREHOUSE_HELP_TEST_FAULTS": "1"})
+    tn = TestNode(ros_domain, "llm_burst")
+    try:
+        qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        client = tn.node.create_client(Generate, names.LLM_SERVICE, qos_profile=qos)
+        wait_for(tn, predicate("the llm service", client.service_is_ready), timeout=60,
+                 processes=[proc])
+        n, timeout = 60, 3.0
+        futures = []
+        start = time.monotonic()
+        for i in range(n):
+            # 40 steps of the stand-in = 2 s: most queued requests cannot finish in time
+            request = Generate.Request(client_id=f"robot_{i % 6}", prefix="p" * 40,
+                                       suffix=f" request {i}", max_tokens=40,
+                                       timeout=timeout)
+            futures.append(client.call_async(request))
+        wait_for(tn, predicate("every request answered",
+                               lambda: all(f.done() for f in futures)),
+                 timeout=timeout + 20, processes=[proc])
+        elapsed = time.monotonic() - start
+        results = [f.result() for f in futures]
+        statuses = [r.status for r in results]
+        # 40 wait in the queue and one is served; the rest are refused (the stand-in serves
+        # one request in 2 s, so a few more may fit while the burst arrives)
+        assert n - 41 - 3 <= statuses.count(Generate.Response.STATUS_REFUSED) <= n - 41
+        assert statuses.count(Generate.Response.STATUS_TIMEOUT) >= 30
+        refused = [r.error for r in results if r.status == Generate.Response.STATUS_REFUSED]
+        assert all("queue full" in e or "per-client limit" in e for e in refused), refused
+        assert any(s in (Generate.Response.STATUS_OK, Generate.Response.STATUS_TIMEOUT)
+                   for s in statuses)
+        assert all(r.error for r in results if r.status != Generate.Response.STATUS_OK)
+        assert elapsed < timeout + 10, elapsed
+        assert proc.poll() is None
+    finally:
+        tn.close()
+
+
+def test_the_stand_in_model_needs_the_test_flag(process_group):
+    env = {k: v for k, v in process_group.env.items() if k != "WAREHOUSE_HELP_TEST_FAULTS"}
+    proc = process_group.start(
+        "llm_node_no_flag", [sys.executable, "-m", "help_agent.llm_node", "--ros-args", "-r",
+                             "__ns:=/llm", "-p", "model_path:=test:stand-in"], env=env)
+    proc.expect_exit(2)
+    from warehouse_testing import predicate, wait_for
+
+    wait_for(None, predicate("llm_node to refuse to start", lambda: proc.poll() is not None),
+             timeout=60)
+    assert proc.poll() == 2 and "needs WAREHOUSE_HELP_TEST_FAULTS=1" in proc.log_text()

@@ -304,3 +304,95 @@ def test_failed_answers_are_not_remembered_and_the_memo_is_bounded(engine, memo_
     assert wait_all([memo_service.submit(req("b"))])[0].prefix_cache != "memo"
     assert wait_all([memo_service.submit(req("d"))])[0].prefix_cache == "memo"
     assert len(engine.evaluated) == served + 1
+
+
+# ---------------------------------------------------------------------- floods (issue #27)
+
+
+def test_one_client_is_bounded_while_the_others_still_get_in(engine):
+    engine.gate.clear()
+    svc = LlmService(engine, max_queue=8, max_per_client=2, memo_entries=0)
+    try:
+        blocker = svc.submit(req("z"))
+        assert engine.started.wait(5)
+        flood = [svc.submit(req("flood")) for _ in range(6)]
+        other = svc.submit(req("other"))
+        refused = [t for t in flood if t.done.is_set()]
+        assert len(refused) == 4 and all(t.result.status == llm_service.REFUSED
+                                         and "per-client limit" in t.result.error
+                                         for t in refused)
+        assert not other.done.is_set()                    # queued, not refused
+        engine.gate.set()
+        results = wait_all([blocker, other, *flood])
+        assert [r.status for r in results[:2]] == [llm_service.OK] * 2
+    finally:
+        svc.close()
+
+
+def test_every_request_of_a_burst_is_answered_by_its_deadline(engine):
+    """The engine holds one long generation: the queued requests are answered TIMEOUT at their
+    deadline (not when the worker gets to them), the ones beyond the queue REFUSED at once."""
+    engine.gate.clear()
+    svc = LlmService(engine, max_queue=4, max_per_client=4, memo_entries=0)
+    results: list = [None] * 20
+    try:
+        blocker = svc.submit(req("z", timeout=30.0))
+        assert engine.started.wait(5)
+        start = time.monotonic()
+        tickets = [svc.submit(req(f"c{i % 5}", timeout=0.5)) for i in range(20)]
+
+        def answer(i: int) -> None:
+            results[i] = svc.answer(tickets[i], margin=0.5)
+
+        threads = [threading.Thread(target=answer, args=(i,)) for i in range(20)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+        elapsed = time.monotonic() - start
+        statuses = [r.status for r in results]
+        assert statuses.count(llm_service.REFUSED) == 16
+        assert statuses.count(llm_service.TIMEOUT) == 4
+        assert all("queue" in r.error for r in results)
+        assert elapsed < 3.0                              # at the deadline, not after the blocker
+        assert svc.stats()["queue_length"] == 0
+        engine.gate.set()
+        assert svc.answer(blocker).status == llm_service.OK
+        assert engine.served == ["z"]                     # the expired ones were never started
+    finally:
+        engine.gate.set()
+        svc.close()
+
+
+def test_a_running_request_past_its_deadline_is_cut_and_answered(engine, service):
+    engine.step_delay = 0.05
+    ticket = service.submit(req("a", timeout=0.3, max_tokens=1000))
+    start = time.monotonic()
+    result = service.answer(ticket, margin=2.0)
+    assert result.status == llm_service.TIMEOUT and time.monotonic() - start < 2.0
+
+
+def test_the_grammar_cache_is_lru_bounded(engine):
+    svc = LlmService(engine, memo_entries=0, grammar_entries=3)
+    try:
+        for i in range(10):
+            assert svc.answer(svc.submit(req("a", grammar=f"root ::= \"{i}\""))).status == 0
+        assert svc.stats()["grammars"] == 3
+        assert svc.answer(svc.submit(req("a", grammar="root ::= \"9\""))).status == 0
+        assert len(engine.compiled) == 10                 # the newest was still cached
+        for i in range(10):
+            svc.answer(svc.submit(req("a", grammar=f"bad {i}")))
+        assert len(svc._grammar_errors) == 3              # noqa: SLF001
+    finally:
+        svc.close()
+
+
+def test_the_stand_in_engine_answers_and_stops_at_its_deadline():
+    svc = LlmService(llm_service.StandInEngine(step=0.01), memo_entries=0)
+    try:
+        ok = svc.answer(svc.submit(req("a", max_tokens=3)))
+        assert ok.status == llm_service.OK and ok.completion_tokens == 3
+        cut = svc.answer(svc.submit(req("a", max_tokens=1000, timeout=0.2)))
+        assert cut.status == llm_service.TIMEOUT
+    finally:
+        svc.close()

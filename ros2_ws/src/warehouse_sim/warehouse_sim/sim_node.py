@@ -27,6 +27,14 @@ Run-time scenario loading: set the parameter ``scenario_yaml`` to a scenario's Y
 ``scenario_file`` to a path) with set_parameters; it is validated, loaded and the world reset
 to step 0 at once; a bad scenario is refused with the reason in the SetParameters result.
 
+Restart (``state_file``, read-only; "" = off, the default; the fleet launcher and the trial
+runner set it): after every change of the world (step, reset, scenario load, plan adoption, halt)
+the world is saved there atomically (temporary file + rename), at most once per publication of
+/world/state. At start a saved world is restored if it belongs to the same start-up scenario
+and its loaded scenario is unchanged (SHA-256 of their texts), so a restarted simulator goes on
+from its last published state: moved pallets stay moved, robots keep their cells and plans. A
+stale, foreign or corrupt file is ignored with a warning (the scenario starts at step 0).
+
 Authentication (``auth_mode`` and ``keystore``, read-only, defaults from $HELP_AUTH_MODE and
 $HELP_KEYSTORE; see the README's Security section): with ``warn`` or ``enforce`` the simulator
 signs /world/state as ``warehouse_sim`` (one signature over the whole message; the RobotStates
@@ -39,6 +47,7 @@ every mode.
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -64,8 +73,16 @@ from help_common.secure_io import (
 from help_msgs.msg import RobotState, WorldState
 from help_msgs.srv import Control
 from warehouse_sim.camera import CameraGeometry, render_robot_view
+from warehouse_sim.robot_intake import RobotIntake, bounds_of
 from warehouse_sim.scenario import Scenario, ScenarioError, Simulation, load_gridmap
-from warehouse_sim.world import WorldError
+from warehouse_sim.world import (
+    WorldError,
+    load_state,
+    save_state,
+    scenario_fingerprint,
+    world_from_dict,
+    world_to_dict,
+)
 
 _STRING_ARRAY = ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY)
 _READ_ONLY = ParameterDescriptor(read_only=True)
@@ -93,6 +110,7 @@ class SimNode(Node):
         self.declare_parameter("autostart", True)
         self.declare_parameter("scenario_file", "")
         self.declare_parameter("scenario_yaml", "")
+        self.declare_parameter("state_file", "", _READ_ONLY)
         # Declared without a value: a [] default would be typed BYTE_ARRAY and refuse strings.
         self.declare_parameter("robots", Parameter.Type.STRING_ARRAY, _STRING_ARRAY)
         self.declare_parameter("camera_robots", Parameter.Type.STRING_ARRAY, _STRING_ARRAY)
@@ -121,6 +139,7 @@ class SimNode(Node):
         self._rejected: set[tuple[str, int]] = set()
         self._last_world = time.monotonic()
         self._heard: dict[str, float] = {}          # robot -> when its state last arrived
+        self.intake = RobotIntake()     # bounded robot admission (map bounds set per state)
 
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, CLOCK_QOS)
         self.world_pub = make_signed_publisher(self, WorldState, names.WORLD_STATE, WORLD_QOS,
@@ -134,6 +153,13 @@ class SimNode(Node):
             self.sim = Simulation(self._gridmap_for(scenario), scenario)
         except (ScenarioError, WorldError, OSError, ValueError) as exc:
             raise SystemExit(f"warehouse_sim: {exc}") from None
+        # the scenario a saved world must belong to: the start-up one, and the loaded one
+        self._source = self._scenario_source(self._p("scenario_yaml"), self._p("scenario_file"))
+        self._base_fingerprint = scenario_fingerprint(self._source_text(self._source))
+        self._state_file = str(self._p("state_file"))
+        self._saved_text = ""
+        if self._state_file:
+            self._restore_state()
 
         if not self.auth.enforcing:
             self.create_service(Trigger, names.SIM_RESET_SERVICE, self._on_reset)
@@ -175,6 +201,78 @@ class SimNode(Node):
         if path:
             return Scenario.load(path)
         return Scenario()
+
+    @staticmethod
+    def _scenario_source(yaml_text: str, path: str) -> dict[str, str]:
+        """Where the loaded scenario came from (as ``_scenario_from_params`` chooses)."""
+        if yaml_text:
+            return {"kind": "yaml", "text": yaml_text}
+        if path:
+            return {"kind": "file", "path": path}
+        return {"kind": "none"}
+
+    @staticmethod
+    def _source_text(source: dict[str, str]) -> str:
+        """The text a scenario source is fingerprinted by (a file: its path and contents)."""
+        kind = source.get("kind")
+        if kind == "yaml":
+            return "yaml\n" + source["text"]
+        if kind == "file":
+            try:
+                with open(source["path"], encoding="utf-8") as f:
+                    return f"file {source['path']}\n" + f.read()
+            except OSError:
+                return f"file {source['path']}\n<unreadable>"
+        return ""
+
+    def _restore_state(self) -> None:
+        """Continue from the world saved in ``state_file`` when it belongs to this scenario."""
+        log = self.get_logger()
+        try:
+            data = load_state(self._state_file)
+            if data is None:
+                return
+            if data.get("base") != self._base_fingerprint:
+                log.warning(f"state_file {self._state_file} belongs to another start-up "
+                            "scenario; starting the scenario at step 0")
+                return
+            source = data.get("source")
+            if not isinstance(source, dict) or scenario_fingerprint(
+                    self._source_text(source)) != data.get("scenario"):
+                log.warning(f"state_file {self._state_file}: its scenario changed since it was "
+                            "saved; starting the scenario at step 0")
+                return
+            scenario = self._scenario_from_params(
+                source.get("text", "") if source.get("kind") == "yaml" else "",
+                source.get("path", "") if source.get("kind") == "file" else "")
+            gridmap = self._gridmap_for(scenario)
+            world = world_from_dict(data.get("world"), gridmap)
+            self.sim.load(scenario, gridmap)
+            self.sim.resume(world)
+            self._source = source
+        except (ScenarioError, WorldError, OSError, ValueError, TypeError) as exc:
+            log.warning(f"cannot restore state_file {self._state_file}: {exc}; starting the "
+                        "scenario at step 0")
+            return
+        log.info(f"restored the world of scenario '{self.sim.scenario.name}' at step "
+                 f"{self.sim.world.step_count} from {self._state_file}")
+
+    def _save_state(self) -> None:
+        """Save the world if it changed since the last save (caller holds the lock)."""
+        if not self._state_file:
+            return
+        data = {"base": self._base_fingerprint, "source": self._source,
+                "scenario": scenario_fingerprint(self._source_text(self._source)),
+                "world": world_to_dict(self.sim.world)}
+        text = json.dumps(data, sort_keys=True)
+        if text == self._saved_text:
+            return
+        try:
+            save_state(self._state_file, data)
+            self._saved_text = text
+        except OSError as exc:
+            self.get_logger().warning(f"cannot save state_file {self._state_file}: {exc}",
+                                      throttle_duration_sec=30.0)
 
     def _gridmap_for(self, scenario: Scenario):
         path = scenario.resolve_map_path()
@@ -219,6 +317,7 @@ class SimNode(Node):
             gridmap = self._gridmap_for(scenario)
             with self._lock:
                 self.sim.load(scenario, gridmap)
+                self._source = self._scenario_source(text, path)
                 self._spawn.clear()
                 self._last_state.clear()
                 self._rejected.clear()
@@ -283,8 +382,13 @@ class SimNode(Node):
                                           CAMERA_QOS),
                 )
 
+    def _known_robots(self) -> set[str]:
+        """The scenario's and the ``robots`` parameter's robots (always admitted)."""
+        return {spec.robot_id for spec in self.sim.scenario.robots} | set(self._names("robots"))
+
     def _ensure_subscription(self, robot_id: str) -> None:
-        if robot_id in self._robot_subs:
+        if robot_id in self._robot_subs or not self.intake.may_subscribe(
+                robot_id, self._robot_subs, self._known_robots()):
             return
         try:
             topic = names.robot_topic(robot_id, names.STATE)
@@ -305,13 +409,20 @@ class SimNode(Node):
                 self._ensure_subscription(parts[0])
 
     def _on_robot_state(self, robot_id: str, msg: RobotState) -> None:
-        if msg.robot_id and msg.robot_id != robot_id:
-            self.get_logger().warning(
-                f"state on /{robot_id}/state names robot_id '{msg.robot_id}'; using '{robot_id}'",
-                throttle_duration_sec=10.0)
+        now = time.monotonic()
         with self._lock:
-            self._heard[robot_id] = time.monotonic()
             world = self.sim.world
+            self.intake.bounds = bounds_of(world.gridmap)
+            problem = self.intake.check(robot_id, msg, known=self._known_robots(),
+                                        present=world.robots)
+            if problem:
+                report = self.intake.drop(robot_id, problem, now)
+                if report is not None:
+                    self.get_logger().warning(
+                        f"dropped {report} state(s) on /{robot_id}/state: {problem}")
+                return
+            self.intake.heard(robot_id, now)
+            self._heard[robot_id] = now
             changed = False
             if robot_id not in world.robots:
                 try:
@@ -330,9 +441,7 @@ class SimNode(Node):
                                          int(msg.plan_revision), msg.pick_steps,
                                          msg.place_steps)
             except WorldError as exc:
-                key = (robot_id, int(msg.plan_revision))
-                if key not in self._rejected:
-                    self._rejected.add(key)
+                if self.intake.first_rejection(robot_id, int(msg.plan_revision)):
                     self.get_logger().error(f"rejected plan: {exc}")
                 adopted = False
             if adopted:
@@ -381,8 +490,25 @@ class SimNode(Node):
         return halted
 
     def _check_liveness(self) -> None:
-        if self._halt_silent():
+        forgotten = self._forget_silent_extras()
+        if self._halt_silent() or forgotten:
             self._publish_world()
+
+    def _forget_silent_extras(self) -> bool:
+        """Remove robots outside the scenario silent for long (ghosts of forged states)."""
+        with self._lock:
+            gone = self.intake.forget(time.monotonic(), known=self._known_robots(),
+                                      present=self.sim.world.robots)
+            for robot_id in gone:
+                self.sim.world.remove_robot(robot_id)
+                for table in (self._spawn, self._last_state, self._heard):
+                    table.pop(robot_id, None)
+                sub = self._robot_subs.pop(robot_id, None)
+                if sub is not None:
+                    self.destroy_subscription(sub)
+                self.get_logger().warning(
+                    f"forgot robot {robot_id}: no state for {self.intake.forget_after:g} s")
+        return bool(gone)
 
     def _advance(self) -> int:
         self._halt_silent()
@@ -456,6 +582,7 @@ class SimNode(Node):
                 msg.robots.append(self._robot_msg(robot_id, msg.header.stamp))
             self._last_world = time.monotonic()
             self.world_pub.publish(msg)
+            self._save_state()
 
     def _robot_msg(self, robot_id: str, stamp: Time) -> RobotState:
         robot = self.sim.world.robots[robot_id]
