@@ -11,7 +11,8 @@ from typing import Any
 
 #: Kinds logged as warnings on the console.
 WARNING_KINDS = frozenset({"no_feasible_offer", "backend_fallback", "planner_error", "dropped",
-                           "callback_error", "commitment_timeout", "helper_lost", "reauction"})
+                           "callback_error", "commitment_timeout", "helper_lost", "reauction",
+                           "plan_check_failed", "offer_refused"})
 #: Kinds whose console line leaves out the (long) prompt and grammar.
 LLM_KINDS = frozenset({"llm", "llm_overruled"})
 

@@ -56,7 +56,9 @@ class Bus:
     def __init__(self, robots=ROBOTS, faults: dict | None = None) -> None:
         self.now = 0.0
         self.agents = {
-            rid: RobotAgent(AgentConfig(robot_id=rid, session=SESSION, **params), GRID,
+            # check_plans off: the stand-in planner's paths and prices are not real plans
+            rid: RobotAgent(AgentConfig(robot_id=rid, session=SESSION, check_plans=False,
+                                        **params), GRID,
                             make_reasoner("template"), now=0.0, nonce="n",
                             faults=(faults or {}).get(rid))
             for rid, params in robots.items()}

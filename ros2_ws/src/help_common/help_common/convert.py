@@ -47,6 +47,7 @@ def offer_from_msg(msg: HelpOffer, *, arrival: int = 0, received_at: float = 0.0
                  request_id=msg.request_id, arrival=arrival, received_at=received_at,
                  decline_reason=msg.decline_reason, attempt=int(msg.attempt),
                  solve_seconds=float(msg.solve_seconds),
+                 plan=tuple(cells_from_msgs(msg.plan)),
                  payload=msg if keep_payload else None)
 
 

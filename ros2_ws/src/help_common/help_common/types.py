@@ -24,6 +24,7 @@ class Offer:
     decline_reason: str = ""
     attempt: int = 0              # the request attempt this offer answers
     solve_seconds: float = 0.0    # the helper's planning time (the paper's "first" strategy)
+    plan: tuple[Cell, ...] = field(default=(), compare=False, repr=False)  # X_new, if sent
     payload: Any = field(default=None, compare=False, repr=False)  # the node's message
 
     @property
