@@ -64,3 +64,110 @@ def test_a_crashed_process_is_restarted_and_counted(tmp_path):
     assert sup.restart_counts() == {"crashy": 1}
     assert any("restarted crashy (restart count 1)" in line for line in lines), lines
     assert marker.read_text() == "xx"
+
+
+def test_a_configuration_error_exit_2_is_not_restarted_and_reported_once(tmp_path):
+    """Exit 2 (a bad key or parameter) cannot heal by restarting: no restart, one report with
+    the process's last log line, and ``fatal()`` names it for the launcher."""
+    lines: list[str] = []
+    marker = tmp_path / "starts"
+    script = (f"import pathlib, sys; p = pathlib.Path({str(marker)!r}); "
+              "p.write_text(p.read_text() + 'x' if p.exists() else 'x'); "
+              "print('warehouse_sim: keystore: no key for robot_9', file=sys.stderr); "
+              "sys.exit(2)")
+    sup = Supervisor([_Spec("bad_key", [sys.executable, "-c", script])],
+                     policy=RestartPolicy(initial_backoff=0.01), log_dir=tmp_path / "logs",
+                     say=lines.append)
+    sup.start(sup.items[0])
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not sup.fatal():
+        sup.poll()
+        time.sleep(0.02)
+    for _ in range(20):                       # more polls change nothing
+        sup.poll()
+        time.sleep(0.01)
+    sup.close_logs()
+    assert sup.fatal() == {"bad_key": "warehouse_sim: keystore: no key for robot_9"}, lines
+    assert sup.restart_counts() == {"bad_key": 0} and marker.read_text() == "x"
+    reports = [line for line in lines if "exited" in line]
+    assert reports == ["[fleet] bad_key exited with code 2 (configuration error, not "
+                       "restarted): warehouse_sim: keystore: no key for robot_9"], lines
+
+
+def test_the_fleet_launcher_stops_with_exit_2_when_a_process_has_a_configuration_error(
+        tmp_path, capsys):
+    from warehouse_bringup import fleet
+
+    good = _Spec("sleeper", [sys.executable, "-c", "import time; time.sleep(60)"], "planner")
+    bad = _Spec("robot_1", [sys.executable, "-c",
+                            "import sys; print('robot_1: bad parameter x', file=sys.stderr); "
+                            "sys.exit(2)"], "robot")
+    import signal
+
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    started = time.monotonic()
+    try:
+        code = fleet.run([good, bad], log_dir=tmp_path / "logs", grace=2.0)
+    finally:
+        for sig, handler in handlers.items():         # run() installs its own
+            signal.signal(sig, handler)
+    assert code == 2
+    assert time.monotonic() - started < 30            # it did not wait for the sleeper
+    err = capsys.readouterr().err
+    assert "robot_1 exited with a configuration error (exit code 2)" in err, err
+    assert "robot_1: bad parameter x" in err, err
+
+
+def test_children_die_with_a_supervisor_killed_by_sigkill(tmp_path):
+    """The parent-death signal: a launcher killed with SIGKILL leaves no process behind."""
+    import os
+    import signal
+    import subprocess
+
+    parent = tmp_path / "parent.py"
+    parent.write_text(
+        "import sys, time\n"
+        "from dataclasses import dataclass\n"
+        "from warehouse_bringup.supervisor import Supervisor\n"
+        "@dataclass\n"
+        "class S:\n"
+        "    name: str\n"
+        "    argv: list\n"
+        "    role: str = 'robot'\n"
+        "sup = Supervisor([S('child', [sys.executable, '-c', 'import time; time.sleep(120)'])],"
+        " say=lambda t: None)\n"
+        "sup.start(sup.items[0])\n"
+        "print(sup.items[0].proc.pid, flush=True)\n"
+        "time.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, str(parent)], stdout=subprocess.PIPE, text=True)
+    child = 0
+    try:
+        child = int(proc.stdout.readline())
+        os.kill(child, 0)                              # it runs
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            # a dead child stays a zombie until its new parent (init) reaps it
+            try:
+                with open(f"/proc/{child}/stat") as f:
+                    if f.read().split(") ", 1)[1].startswith("Z"):
+                        break
+            except OSError:
+                break
+            time.sleep(0.05)
+        else:
+            raise AssertionError(f"child {child} still runs after its supervisor was killed")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+        if child:
+            try:
+                os.kill(child, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

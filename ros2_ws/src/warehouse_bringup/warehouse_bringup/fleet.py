@@ -207,6 +207,52 @@ def security_env(fleet: Fleet, *, keystore_dir: str | Path | None = None,
     return env
 
 
+def view_id(spec: ProcessSpec) -> str | None:
+    """The key id a fleet process signs as (None: it signs nothing, e.g. the llm_node):
+    planner, warehouse_sim, the robot id, ``<robot>.detector`` for a per-robot node."""
+    from help_common import auth
+
+    if spec.role == "planner":
+        return auth.PLANNER_ID
+    if spec.role == "simulator":
+        return auth.SIMULATOR_ID
+    if spec.role == "robot":
+        return spec.name
+    if spec.role == "robot_node":
+        return auth.detector_id(spec.name.split("/", 1)[0])
+    return None
+
+
+def with_keystore_views(specs: Sequence[ProcessSpec], keystore: str | Path | None
+                        ) -> list[ProcessSpec]:
+    """``specs`` with ``-p keystore:=<view>`` for every process that signs (issue #27): each
+    gets a keystore view holding only its own private key (help_common.keystore,
+    ``Keystore.view``), so the operator's and the other processes' keys stay in the main
+    keystore. A parameter rather than $HELP_KEYSTORE, so that every launcher of ``spec.argv``
+    (the supervisor, the trial runner, the fault bench's respawn) passes it. No keystore
+    (auth off): ``specs`` unchanged."""
+    if not keystore:
+        return list(specs)
+    from help_common import keystore as ks
+
+    store = ks.Keystore(keystore)
+    out = []
+    for spec in specs:
+        key_id = view_id(spec)
+        if key_id is None or "--ros-args" not in spec.argv:
+            out.append(spec)
+            continue
+        try:
+            view = store.view(key_id)
+        except (ks.KeystoreError, OSError) as exc:
+            raise FleetError(f"keystore {store.root}: view for {spec.name}: {exc}") from None
+        at = spec.argv.index("--ros-args") + 1
+        argv = [*spec.argv[:at], "-p", f"keystore:={_ros_value(str(view.root))}",
+                *spec.argv[at:]]
+        out.append(ProcessSpec(spec.name, argv, spec.role))
+    return out
+
+
 def _ros_value(value: Any) -> str:
     """A parameter value as ``-p name:=value`` text (YAML flow style)."""
     return yaml.safe_dump(value, default_flow_style=True, width=10_000).strip().removesuffix(
@@ -254,8 +300,13 @@ def llm_node_process(fleet: Fleet, *, python: str = sys.executable) -> ProcessSp
 
 
 def processes(fleet: Fleet, *, python: str = sys.executable,
-              scenario_dir: str | None = None) -> list[ProcessSpec]:
-    """Command lines of every process, in start order (planner, simulator, robots)."""
+              scenario_dir: str | None = None,
+              state_file: str | None = None) -> list[ProcessSpec]:
+    """Command lines of every process, in start order (planner, simulator, robots).
+
+    ``state_file``: where the simulator saves its world (a restarted one continues from it),
+    unless the fleet file sets the simulator's ``state_file`` parameter itself.
+    """
     specs: list[ProcessSpec] = []
     if section_enabled(fleet.planner, PLANNER_MODULE, "planner"):
         specs.append(ProcessSpec("planner", [
@@ -278,10 +329,16 @@ def processes(fleet: Fleet, *, python: str = sys.executable,
             target.write_text(yaml.safe_dump(scenario, sort_keys=False), encoding="utf-8")
             params["scenario_file"] = str(target)
         params.setdefault("robots", [r["id"] for r in fleet.robots])
+        if state_file:
+            params.setdefault("state_file", state_file)
         specs.append(ProcessSpec("simulator", [python, "-m", SIMULATOR_MODULE, "--ros-args",
                                                *_param_args(params)], "simulator"))
     for robot in fleet.robots:
         params = {k: v for k, v in robot.items() if k != "id"}
+        if params.get("map_file") and not params.get("map_dir"):
+            # robots read maps only below their read-only map_dir (issue #27): the fleet
+            # file's own map folder is the one it means
+            params["map_dir"] = str(Path(str(params["map_file"])).expanduser().resolve().parent)
         specs.append(ProcessSpec(robot["id"], [
             python, "-m", ROBOT_MODULE, "--ros-args", "-r", f"__ns:=/{robot['id']}",
             "-r", f"__node:={names.ROBOT_NODE_NAME}", *_param_args(params)], "robot"))
@@ -329,6 +386,7 @@ def run(specs: Sequence[ProcessSpec], *, log_dir: Path | None = None, grace: flo
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     supervisor = Supervisor(specs, policy=RestartPolicy(enabled=respawn), log_dir=log_dir)
+    fatal: dict[str, str] = {}
     try:
         for item in supervisor.items:
             if stop["flag"]:
@@ -339,17 +397,32 @@ def run(specs: Sequence[ProcessSpec], *, log_dir: Path | None = None, grace: flo
         while not stop["flag"]:
             time.sleep(0.2)
             supervisor.poll()
+            fatal = supervisor.fatal()
+            if fatal:
+                # a configuration error (exit 2) does not heal by restarting: stop the fleet
+                break
     finally:
         stop_processes(supervisor.running(), grace=grace)
         supervisor.close_logs()
         counts = {k: v for k, v in supervisor.restart_counts().items() if v}
         print(f"[fleet] stopped (restarts: {counts or 'none'})", flush=True)
+    if fatal:
+        for name, why in fatal.items():
+            print(f"launch_fleet: {name} exited with a configuration error (exit code 2), so "
+                  f"the fleet was stopped: {why}", file=sys.stderr, flush=True)
+        return 2
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="launch_fleet.sh",
-                                 description="Start a planner, a simulator and N robot nodes.")
+    ap = argparse.ArgumentParser(
+        prog="launch_fleet.sh", description="Start a planner, a simulator and N robot nodes.",
+        epilog="Exit status: 0 after Ctrl-C/SIGTERM; 2 for a bad fleet file, or when a process "
+               "exited with status 2 (a configuration error such as a bad key or parameter: it "
+               "is not restarted, the fleet is stopped and its last log line printed). The "
+               "launcher's processes get SIGTERM when the launcher dies, even by SIGKILL. A "
+               "restarted simulator continues from its last world state (state file in "
+               "--log-dir or the temporary folder, removed when the launcher stops).")
     ap.add_argument("fleet", help="fleet YAML (see warehouse_bringup/config/fleet_demo.yaml)")
     ap.add_argument("--dry-run", action="store_true", help="print the commands and exit")
     ap.add_argument("--log-dir", type=Path, default=None,
@@ -369,13 +442,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         fleet = load_fleet(args.fleet)
-        specs = processes(fleet, scenario_dir=str(args.log_dir or tempfile.gettempdir()))
+        # one state file per launcher run: a fresh launch starts from the scenario, a
+        # simulator restarted by the supervisor continues from its last world
+        state_file = Path(args.log_dir or tempfile.gettempdir()) / f"sim_state_{os.getpid()}.json"
+        specs = processes(fleet, scenario_dir=str(args.log_dir or tempfile.gettempdir()),
+                          state_file=str(state_file))
         if args.domain is not None:
             from help_common.domains import check_domain
 
             fleet.domain = check_domain(args.domain)
         fleet.auth = args.auth or fleet.auth
         env = {} if args.dry_run else security_env(fleet, keystore_dir=args.keystore)
+        specs = with_keystore_views(specs, env.get("HELP_KEYSTORE"))
     except (FleetError, ValueError) as exc:
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2
@@ -384,10 +462,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(" ".join(shlex.quote(a) for a in spec.argv))
         return 0
     os.environ.update(env)
+    os.environ.pop("HELP_KEYSTORE", None)     # each process gets its own view (-p keystore)
     print(f"[fleet] ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, auth "
           f"{env['HELP_AUTH_MODE']}, keystore {env.get('HELP_KEYSTORE', '-')}", flush=True)
-    return run(specs, log_dir=args.log_dir, grace=args.grace, settle=args.settle,
-               respawn=not args.no_respawn)
+    try:
+        return run(specs, log_dir=args.log_dir, grace=args.grace, settle=args.settle,
+                   respawn=not args.no_respawn)
+    finally:
+        state_file.unlink(missing_ok=True)
 
 
 if __name__ == "__main__":

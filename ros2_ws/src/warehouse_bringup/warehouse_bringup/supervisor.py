@@ -7,19 +7,79 @@ once the process stayed up for ``stable_after`` seconds; after ``max_restarts`` 
 ``window`` seconds it is given up (reported, not restarted), so a process that can never start
 does not spin. Every start, exit and restart is printed with its count.
 
+An exit with status 2 (``CONFIG_EXIT``: the process's configuration is wrong, e.g. a bad
+parameter or a key it cannot load; ``help_common.node_main`` exits so) is never restarted: a
+restart cannot fix it. It is reported once, with the last line the process wrote to its log when
+there is one, and ``fatal()`` names it so the launcher can stop the fleet with a non-zero exit.
+
+Every child gets a parent-death signal (``die_with_parent``, Linux ``PR_SET_PDEATHSIG``): when
+the supervising process dies, even by SIGKILL, its children get SIGTERM instead of running on
+in their own sessions. The kernel sends it when the *thread* that forked the child exits, so
+start processes from a thread that lives as long as the supervisor (the main thread).
+
 The policy (``RestartPolicy``/``RestartState``) is separate from the process handling so it is
 unit-tested with a fake clock.
 """
 
 from __future__ import annotations
 
+import ctypes
+import os
+import signal
 import subprocess
+import sys
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
+
+#: Exit status of a configuration error (bad parameter, unreadable key): never restarted.
+CONFIG_EXIT = 2
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> Callable[[], None]:
+    """A ``preexec_fn`` that makes the child get ``sig`` when its parent (thread) dies.
+
+    Why: children run in sessions of their own (Ctrl-C reaches only the parent), so without
+    this a parent killed by SIGKILL leaves its whole fleet running. On other systems than
+    Linux it does nothing. If the parent died before the call took effect, the child signals
+    itself at once (the race the prctl manual page describes).
+    """
+    parent = os.getpid()
+    prctl = None
+    if sys.platform.startswith("linux"):
+        try:                     # looked up here: the child of a threaded parent must not load
+            prctl = ctypes.CDLL(None, use_errno=True).prctl
+        except (OSError, AttributeError):
+            prctl = None
+
+    def preexec() -> None:
+        if prctl is None:
+            return
+        prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent:
+            os.kill(os.getpid(), sig)
+
+    return preexec
+
+
+def last_log_line(path: Path | None, limit: int = 8192) -> str:
+    """The last non-empty line of a log file ('' when there is none): why a process failed."""
+    if path is None:
+        return ""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            f.seek(max(0, size - limit))
+            tail = f.read().decode("utf-8", "replace")
+    except OSError:
+        return ""
+    lines = [line.strip() for line in tail.splitlines() if line.strip()]
+    return lines[-1][:300] if lines else ""
 
 
 @dataclass(frozen=True)
@@ -85,6 +145,7 @@ class Supervised:
     proc: subprocess.Popen | None = None
     log: IO[str] | None = None
     exit_codes: list[int] = field(default_factory=list)
+    config_error: str = ""           # set (the reason) when it exited with CONFIG_EXIT
 
 
 class Supervisor:
@@ -113,7 +174,7 @@ class Supervisor:
         out = self._open_log(item)
         item.proc = self._popen(item.spec.argv, stdout=out,
                                 stderr=subprocess.STDOUT if out else None,
-                                start_new_session=True)
+                                start_new_session=True, preexec_fn=die_with_parent())
         item.state.on_start(self._clock())
         self._say(f"[fleet] started {item.spec.name} (pid {item.proc.pid})")
 
@@ -128,6 +189,13 @@ class Supervisor:
                     and not getattr(item.proc, "_noticed", False):
                 item.proc._noticed = True  # type: ignore[attr-defined]
                 item.exit_codes.append(code)
+                if code == CONFIG_EXIT:
+                    item.state.given_up = True
+                    line = last_log_line(self._log_path(item))
+                    item.config_error = line or f"exit code {CONFIG_EXIT}"
+                    self._say(f"[fleet] {item.spec.name} exited with code {code} (configuration "
+                              f"error, not restarted){': ' + line if line else ''}")
+                    continue
                 due = item.state.on_exit(now)
                 if due is None:
                     why = ("restart disabled" if not item.state.policy.enabled else
@@ -141,6 +209,16 @@ class Supervisor:
                 self.start(item)
                 self._say(f"[fleet] restarted {item.spec.name} "
                           f"(restart count {item.state.restarts})")
+
+    def _log_path(self, item: Supervised) -> Path | None:
+        if item.log is not None:
+            item.log.flush()
+        name = getattr(item.log, "name", None)
+        return Path(name) if isinstance(name, str) else None
+
+    def fatal(self) -> dict[str, str]:
+        """Processes that exited with a configuration error: name -> their last log line."""
+        return {i.spec.name: i.config_error for i in self.items if i.config_error}
 
     def running(self) -> list[tuple[Any, subprocess.Popen]]:
         return [(i.spec, i.proc) for i in self.items if i.proc is not None]

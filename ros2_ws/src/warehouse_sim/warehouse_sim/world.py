@@ -558,3 +558,164 @@ def _region_cells(cells: object) -> list[Cell]:
     return [as_cell(c, "region cell") for c in cells]  # type: ignore[union-attr]
 
 
+
+# ----------------------------------------------------------------- save / restore
+#: Version of the saved world format (``world_to_dict``); another version is not restored.
+STATE_FORMAT = 1
+
+
+def scenario_fingerprint(text: str) -> str:
+    """SHA-256 of a scenario's text: a saved world belongs to exactly this scenario."""
+    import hashlib
+
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def world_to_dict(world: World) -> dict:
+    """The world's whole state as JSON-able data (the step history is not kept)."""
+    robots = []
+    for robot in world._ordered():
+        halted = None
+        if robot.halted is not None:
+            rev, plan, step, picks, places = robot.halted
+            halted = {"revision": rev, "plan": [list(c) for c in plan], "plan_step": step,
+                      "pick_steps": sorted(picks), "place_steps": sorted(places)}
+        robots.append({
+            "id": robot.robot_id, "cell": list(robot.cell), "robot_type": robot.robot_type,
+            "capabilities": robot.capabilities, "can_lift": robot.can_lift,
+            "plan": [list(c) for c in robot.plan], "plan_step": robot.plan_step,
+            "plan_revision": robot.plan_revision, "pick_steps": sorted(robot.pick_steps),
+            "place_steps": sorted(robot.place_steps), "carrying": robot.carrying,
+            "status": robot.status,
+            "last_move": list(robot.last_move) if robot.last_move else None,
+            "actions_pending": robot.actions_pending,
+            "adopted_revision": robot.adopted_revision, "halted": halted,
+        })
+    pallets = [{"id": p.pallet_id, "cell": list(p.cell), "carrier": p.carrier}
+               for p in sorted(world.pallets.values(), key=lambda p: p.pallet_id)]
+    return {"format": STATE_FORMAT, "step": world.step_count, "map_name": world.map_name,
+            "robot_collisions": world.robot_collisions, "pallet_counter": world._pallet_counter,
+            "robots": robots, "pallets": pallets}
+
+
+def world_from_dict(data: object, gridmap: GridMapLike) -> World:
+    """A world rebuilt from ``world_to_dict`` data on ``gridmap``.
+
+    The data comes from a file that may be stale, truncated or edited: every field is checked
+    and anything that does not fit the map (a rack cell, a carrier that does not exist, two
+    robots in one cell) raises ``WorldError`` instead of giving a half-restored world.
+    """
+    try:
+        if not isinstance(data, dict) or data.get("format") != STATE_FORMAT:
+            raise WorldError(f"not a saved world of format {STATE_FORMAT}")
+        world = World(gridmap, str(data.get("map_name") or ""),
+                      robot_collisions=bool(data["robot_collisions"]))
+        world.step_count = _int(data["step"], "step")
+        world._pallet_counter = _int(data.get("pallet_counter", 0), "pallet_counter")
+        for entry in data["robots"]:
+            cell = as_cell(entry["cell"], "robot cell")
+            if not world.is_static_free(cell):
+                raise WorldError(f"robot {entry['id']!r} at {cell}: not a free map cell")
+            robot_id = str(entry["id"])
+            if not robot_id or "/" in robot_id or robot_id in world.robots:
+                raise WorldError(f"bad or duplicate robot id {robot_id!r}")
+            # not add_robot: without robot collisions two robots may share a cell
+            robot = Robot(robot_id, cell, str(entry["robot_type"]), str(entry["capabilities"]),
+                          bool(entry["can_lift"]))
+            world.robots[robot_id] = robot
+            carrying = entry.get("carrying")
+            robot.carrying = None if carrying is None else str(carrying)
+            robot.plan = _cells(entry["plan"], robot.robot_id) or [cell]
+            robot.plan_step = _int(entry["plan_step"], "plan_step")
+            if robot.plan_step >= len(robot.plan):
+                raise WorldError(f"robot {robot.robot_id!r}: plan_step beyond its plan")
+            robot.plan_revision = _int(entry["plan_revision"], "plan_revision", low=-1)
+            robot.pick_steps = frozenset(_int(s, "pick step") for s in entry["pick_steps"])
+            robot.place_steps = frozenset(_int(s, "place step") for s in entry["place_steps"])
+            robot.status = str(entry["status"])
+            robot.last_move = (as_cell(entry["last_move"], "last move")
+                               if entry.get("last_move") else None)
+            robot.actions_pending = bool(entry["actions_pending"])
+            adopted = entry.get("adopted_revision")
+            robot.adopted_revision = None if adopted is None else _int(adopted, "revision",
+                                                                       low=-1)
+            halted = entry.get("halted")
+            if halted:
+                robot.halted = (_int(halted["revision"], "revision", low=-1),
+                                _cells(halted["plan"], robot.robot_id),
+                                _int(halted["plan_step"], "plan_step"),
+                                frozenset(_int(s, "pick step") for s in halted["pick_steps"]),
+                                frozenset(_int(s, "place step") for s in halted["place_steps"]))
+        for entry in data["pallets"]:
+            pallet_id = str(entry["id"])
+            carrier = entry.get("carrier")
+            cell = as_cell(entry["cell"], "pallet cell")
+            if pallet_id in world.pallets or not world.is_static_free(cell):
+                raise WorldError(f"pallet {pallet_id!r} at {cell}: duplicate or not free")
+            if carrier is not None and str(carrier) not in world.robots:
+                raise WorldError(f"pallet {pallet_id!r} carried by unknown robot {carrier!r}")
+            world.pallets[pallet_id] = Pallet(pallet_id, cell,
+                                              None if carrier is None else str(carrier))
+        for robot in world.robots.values():
+            if robot.carrying is not None:
+                pallet = world.pallets.get(str(robot.carrying))
+                if pallet is None or pallet.carrier != robot.robot_id:
+                    raise WorldError(f"robot {robot.robot_id!r} carries an unknown pallet")
+                robot.carrying = pallet.pallet_id
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise WorldError(f"saved world is incomplete: {exc!r}") from None
+    return world
+
+
+def _int(value: object, what: str, low: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise WorldError(f"{what} must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def _cells(values: object, robot_id: str) -> list[Cell]:
+    if not isinstance(values, list):
+        raise WorldError(f"plan of {robot_id!r} must be a list of cells")
+    return [as_cell(c, f"plan cell of {robot_id}") for c in values]
+
+
+def save_state(path: str, data: dict) -> None:
+    """Write ``data`` as JSON to ``path`` atomically (temporary file, fsync, rename).
+
+    A simulator killed while saving leaves the previous file whole, never a truncated one.
+    """
+    import json
+    import os
+    import tempfile
+
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as out:
+            json.dump(data, out, separators=(",", ":"))
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def load_state(path: str) -> dict | None:
+    """The JSON saved at ``path``; None when there is none. A corrupt file raises WorldError."""
+    import json
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as exc:
+        raise WorldError(f"cannot read saved state {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise WorldError(f"saved state {path} is not a JSON object")
+    return data

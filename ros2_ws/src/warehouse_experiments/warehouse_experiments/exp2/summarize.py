@@ -81,10 +81,27 @@ def _executable(realised: Mapping[str, execute.Realised], helper: str) -> bool:
     return r is None or r.matches
 
 
+def invalid_reason(record: Mapping) -> str:
+    """Why a trial record must stay out of the figures ('' when it is valid).
+
+    A record with an ``error`` failed to run or was marked invalid by the runner; one in
+    which not every helper of its spec answered (offer or decline) would judge the rules on
+    fewer offers than the trial had, a silent bias (issue #27), whoever wrote it.
+    """
+    if "error" in record:
+        return str(record["error"])
+    helpers = [h["robot_id"] for h in record.get("spec", {}).get("helpers", [])]
+    answered = {o["helper"] for o in record.get("offers", [])}
+    missing = [h for h in helpers if h not in answered]
+    return f"invalid: no answer from {', '.join(missing)}" if missing else ""
+
+
 def analyse(records: Sequence[Mapping], grid: GridMap, *, execute_offers: bool = True,
             resamples: int = stats.DEFAULT_RESAMPLES) -> dict[str, Any]:
-    """Every figure of the report for one set-up (JSON-able)."""
-    good = [r for r in records if "error" not in r]
+    """Every figure of the report for one set-up (JSON-able); failed and invalid trials are
+    counted and listed (``errors``, ``failed``), never part of a figure."""
+    reasons = {id(r): invalid_reason(r) for r in records}
+    good = [r for r in records if not reasons[id(r)]]
     answers = sum(len(r["offers"]) for r in good)
     declines = sum(1 for r in good for o in r["offers"] if not o["can_help"])
     with_offers = [r for r in good if any(o["can_help"] for o in r["offers"])]
@@ -94,6 +111,8 @@ def analyse(records: Sequence[Mapping], grid: GridMap, *, execute_offers: bool =
                for r in with_offers]
     out: dict[str, Any] = {
         "trials": len(records), "errors": len(records) - len(good),
+        "failed": [{"seed": r.get("seed"), "error": reasons[id(r)]} for r in records
+                   if reasons[id(r)]],
         "trials_with_offers": len(with_offers), "answers": answers, "declines": declines,
         "nearest_declined": nearest_declined,
         "horizon": sorted({r["spec"]["horizon"] for r in good}),
@@ -248,9 +267,17 @@ def markdown(analyses: Mapping[str, Mapping]) -> str:
         else:
             lines.append(f"#### {title}\n")
         lines.append(
-            f"{a['trials']} trials ({a['errors']} failed to run), {a['trials_with_offers']} with "
+            f"{a['trials']} trials ({a['errors']} failed to run or invalid), "
+            f"{a['trials_with_offers']} with "
             f"a feasible offer; {a['declines']} of {a['answers']} answers were declines; in "
             f"{a['nearest_declined']} trials the nearest forklift declined.\n")
+        if a.get("stopped"):
+            lines.append(f"**The run stopped early**: {a['stopped']}.\n")
+        failed = a.get("failed") or []
+        if failed:
+            shown = "; ".join(f"seed {f['seed']}: {f['error']}" for f in failed[:10])
+            more = f"; and {len(failed) - 10} more" if len(failed) > 10 else ""
+            lines.append(f"Failed or invalid trials (left out of every figure): {shown}{more}.\n")
         lines.append("Paper's rules (paper's figures in brackets; the paper gives no "
                      "intervals and does not say which gain formula it uses):\n")
         lines += rules_table(a["rules"], PAPER_RULES, paper=True)

@@ -29,6 +29,19 @@ plan, recording per step the helper's cell, the pallet and the picker (``executi
 Records are written atomically (temporary file + ``os.replace``); a rerun with the same
 ``--out`` skips trials already recorded with the same horizon. An ``OSError`` (disk full, ...)
 ends the run with a message saying what was written.
+
+Honest records (issue #27): a trial is valid only if every forklift answered the request (an
+offer or a decline) and no fleet process exited during it; otherwise its record carries an
+``error`` (``invalid: ...``, with ``missing_answers``) and is left out of the figures, counted
+and listed in the summary as failed or invalid, and run again by a rerun. A fleet process that
+died is started again before the next trial (at most ``MAX_RESPAWNS`` times each); when that
+fails the run stops. The exit status says which: 0 every trial valid, 3 the run finished but
+some trials failed or are invalid, 1 the run stopped early (or nothing finished), 130 Ctrl-C.
+Every fleet process gets SIGTERM when the runner dies, even by SIGKILL (a parent-death signal;
+the processes are started from the main thread, whose exit the kernel watches). A bag left
+without ``metadata.yaml`` by a killed run is removed at the start of the next one (its trial
+has no record and is run again). The simulator saves its world to ``OUT/sim_state.json``, so
+a simulator that died mid-trial comes back with the world it had.
 """
 
 from __future__ import annotations
@@ -53,6 +66,7 @@ from help_common.capabilities import default_capabilities
 from help_common.convert import cells_from_msgs, offer_from_record, offer_record
 from stl_planner.gridmap import GridMap, default_map_path
 from warehouse_bringup import fleet as fleet_launch
+from warehouse_bringup.supervisor import CONFIG_EXIT, die_with_parent, last_log_line
 from warehouse_experiments.exp2 import core as exp2
 from warehouse_experiments.exp2 import execute, strategies
 
@@ -60,10 +74,20 @@ REQUESTER = "picker_1"
 #: Topics recorded into every trial's bag (plus each robot's inboxes, state and events).
 FLEET_TOPICS = (names.HELP_REQUESTS, names.WORLD_STATE, names.CLOCK)
 PER_ROBOT_TOPICS = (names.OFFERS, names.ACKS, names.CONFIRMATIONS, names.STATE, names.EVENTS)
+#: Restarts of one fleet process in one run before the run stops (it keeps dying).
+MAX_RESPAWNS = 3
+#: Seconds an answer the requester had may still take to reach the runner after the award.
+ANSWER_GRACE = 3.0
+#: Exit status of a run that finished with some trials failed or invalid.
+EXIT_SOME_INVALID = 3
 
 
 class TrialError(RuntimeError):
     """A trial could not be carried out; the message says which step failed."""
+
+
+class FleetDown(TrialError):
+    """The fleet cannot be brought back (a process keeps dying): the run must stop."""
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -86,7 +110,8 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def fleet_spec(n_forklifts: int, *, llm_backend: str, bidding_window: float,
-               horizon: int, map_file: str, llm_memo: int | None = None) -> dict[str, Any]:
+               horizon: int, map_file: str, llm_memo: int | None = None,
+               state_file: str = "") -> dict[str, Any]:
     """The fleet file (warehouse_bringup.fleet format) of the experiment's processes."""
     robot_ids = [REQUESTER] + [f"forklift_{i}" for i in range(1, n_forklifts + 1)]
     robots = []
@@ -105,35 +130,70 @@ def fleet_spec(n_forklifts: int, *, llm_backend: str, bidding_window: float,
         "simulator": {
             "enabled": True,
             "parameters": {"autostart": False, "camera_robots": [REQUESTER],
-                           "map_file": map_file},
+                           "map_file": map_file,
+                           **({"state_file": state_file} if state_file else {})},
         },
         "llm": {"parameters": {} if llm_memo is None else {"memo_entries": int(llm_memo)}},
         "per_robot_nodes": [],
         "defaults": {"strategy": "optimal", "llm_backend": llm_backend,
-                     "bidding_window": bidding_window, "horizon": horizon},
+                     "bidding_window": bidding_window, "horizon": horizon,
+                     # the per-trial maps are written next to map_file: robots read only there
+                     "map_dir": os.path.dirname(os.path.abspath(map_file))},
         "robots": robots,
     }
 
 
 class FleetProcesses:
-    """The experiment's processes: started together, stopped together (SIGINT, then harder)."""
+    """The experiment's processes: started together, stopped together (SIGINT, then harder).
+
+    Each gets a parent-death signal: they die with the runner even when it is SIGKILLed. The
+    kernel sends it when the forking *thread* exits, so start and respawn them from the main
+    thread (a process started from a short-lived thread would get SIGTERM when it ends).
+    """
 
     def __init__(self, specs: Sequence[fleet_launch.ProcessSpec], log_dir: Path,
                  env: dict[str, str]) -> None:
         self.env = env                   # also for processes restarted later (bench_faults)
         self.running: list[tuple[fleet_launch.ProcessSpec, subprocess.Popen]] = []
+        self.respawns: dict[str, int] = {}
+        self._log_dir = log_dir
         log_dir.mkdir(parents=True, exist_ok=True)
         self._files = []
         for spec in specs:
-            out = open(log_dir / f"{spec.name.replace('/', '.')}.log", "w")  # noqa: SIM115
-            self._files.append(out)
-            proc = subprocess.Popen(spec.argv, stdout=out, stderr=subprocess.STDOUT, env=env,
-                                    start_new_session=True)
-            self.running.append((spec, proc))
+            self.running.append((spec, self._start(spec, "w")))
+
+    def _start(self, spec: fleet_launch.ProcessSpec, mode: str) -> subprocess.Popen:
+        out = open(self._log_dir / f"{spec.name.replace('/', '.')}.log", mode)  # noqa: SIM115
+        self._files.append(out)
+        return subprocess.Popen(spec.argv, stdout=out, stderr=subprocess.STDOUT, env=self.env,
+                                start_new_session=True, preexec_fn=die_with_parent())
 
     def dead(self) -> list[str]:
         """Names of processes that exited."""
         return [spec.name for spec, proc in self.running if proc.poll() is not None]
+
+    def respawn(self, max_respawns: int = MAX_RESPAWNS) -> list[str]:
+        """Start every exited process again (appending to its log); their names.
+
+        Raises ``FleetDown`` for a process that exited with status 2 (its configuration is
+        wrong: a restart cannot help) or was restarted ``max_respawns`` times already.
+        """
+        again = []
+        for index, (spec, proc) in enumerate(self.running):
+            code = proc.poll()
+            if code is None:
+                continue
+            log = self._log_dir / f"{spec.name.replace('/', '.')}.log"
+            if code == CONFIG_EXIT:
+                raise FleetDown(f"{spec.name} exited with a configuration error (exit code 2): "
+                                f"{last_log_line(log) or 'see its log'}")
+            if self.respawns.get(spec.name, 0) >= max_respawns:
+                raise FleetDown(f"{spec.name} exited (code {code}) again after "
+                                f"{max_respawns} restarts: {last_log_line(log) or 'see logs/'}")
+            self.respawns[spec.name] = self.respawns.get(spec.name, 0) + 1
+            self.running[index] = (spec, self._start(spec, "a"))
+            again.append(spec.name)
+        return again
 
     def stop(self, grace: float = 5.0) -> None:
         fleet_launch.stop_processes(self.running, grace=grace)
@@ -191,9 +251,19 @@ class Experiment:
         (out_dir / "logs").mkdir(parents=True, exist_ok=True)
         base_map = out_dir / "maps" / "base.yaml"
         write_atomic(base_map, self.grid.to_yaml_text())
+        # a fresh run starts every simulator from the trial's scenario; a simulator restarted
+        # within this run continues from its saved world
+        self.state_file = out_dir / "sim_state.json"
+        self.state_file.unlink(missing_ok=True)
+        removed = remove_incomplete_bags(out_dir / "bags")
+        if removed:
+            print(f"run_trials: removed {len(removed)} incomplete bags of an interrupted run "
+                  f"(no metadata.yaml; their trials have no record): {', '.join(removed)}",
+                  file=sys.stderr)
         fleet = fleet_launch.fleet_from_dict(
             fleet_spec(n_forklifts, llm_backend=llm_backend, bidding_window=bidding_window,
-                       horizon=horizon, map_file=str(base_map), llm_memo=llm_memo),
+                       horizon=horizon, map_file=str(base_map), llm_memo=llm_memo,
+                       state_file=str(self.state_file)),
             "experiment2")
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED="1")
         # fleet security (issue #12): every process gets the auth mode and the keystore (made
@@ -202,11 +272,13 @@ class Experiment:
         env.update(fleet_launch.security_env(fleet, keystore_dir=out_dir / "keys"))
         self.keystore = env.get("HELP_KEYSTORE", "") if env["HELP_AUTH_MODE"] != "off" else ""
         self.robot_ids = [r["id"] for r in fleet.robots]
+        # issue #27: each process gets a keystore view with only its own key (-p keystore:=)
         self.processes = FleetProcesses(
-            fleet_launch.processes(fleet, python=sys.executable,
-                                   scenario_dir=str(out_dir / "maps"))
-            + [self._detector_spec()],
-            out_dir / "logs", env)
+            fleet_launch.with_keystore_views(
+                fleet_launch.processes(fleet, python=sys.executable,
+                                       scenario_dir=str(out_dir / "maps"))
+                + [self._detector_spec()], self.keystore),
+            out_dir / "logs", {k: v for k, v in env.items() if k != "HELP_KEYSTORE"})
         self.client = None
         try:
             self._connect()
@@ -287,6 +359,30 @@ class Experiment:
         dead = self.processes.dead()
         if dead:
             raise TrialError(f"fleet processes exited: {', '.join(dead)} (see logs/)")
+
+    def recover(self, timeout: float = 90.0) -> list[str]:
+        """Start exited fleet processes again and wait until they are back; their names.
+
+        Call it between trials from the main thread (see ``FleetProcesses``). Raises
+        ``FleetDown`` when a process cannot be brought back (see ``FleetProcesses.respawn``)
+        or does not come back within ``timeout`` seconds.
+        """
+        again = self.processes.respawn()
+        if not again:
+            return []
+        with self.client.lock:
+            for name in again:
+                self.client.states.pop(name, None)   # wait for the new process's state
+        if any(name not in self.robot_ids for name in again):
+            self._camera_seen = False                # simulator or detector: check again
+        try:
+            if not self._control.wait_for_service(timeout_sec=timeout):
+                raise TimeoutError(f"service {self._control.srv_name} did not come back")
+            self.client.wait_for_robots(timeout=timeout)
+        except TimeoutError as exc:
+            raise FleetDown(f"restarted {', '.join(again)}, but the fleet did not come back: "
+                            f"{exc}") from None
+        return again
 
     def close(self) -> None:
         try:
@@ -379,7 +475,10 @@ class Experiment:
         return record
 
     def _reconfigure(self, values: dict[str, dict[str, Any]], *, need_plan: bool) -> None:
-        """set_parameters on every robot, then wait until each published its reset state."""
+        """Reconfigure every robot, then wait until each published its reset state. With auth
+        on, the client holds the operator key and sends a signed ~/control CONFIGURE (the only
+        way in auth mode enforce); with auth off, set_parameters. A map_file must lie in the
+        map_dir the fleet was started with (OUT/maps)."""
         since = time.monotonic()
         for robot_id, params in values.items():
             self.client.set_params(robot_id, **params)
@@ -466,9 +565,12 @@ class Experiment:
             raise TrialError(f"the award wait for {rid} was abandoned")
         decided_at = time.monotonic()
         winner = outcome.helper_id if isinstance(outcome, HelpAck) else None
+        missing = self._missing_answers(rid)
+        died = self.processes.dead()
         offers = [offer_record(m, i) for i, m in enumerate(
             m for _, m in self.client.offers if m.request_id == rid)]
-        # the simulator executes the awarded help
+        # the simulator executes the awarded help (also in a trial that is invalid already:
+        # the fault benchmark drives such trials to their end)
         trace = self._execute(spec, winner, offers) if winner is not None else None
         steps = trace["steps"][-1]["step"] if trace and trace["steps"] else 0
         cleared = bool(trace and trace["cleared"])
@@ -496,7 +598,29 @@ class Experiment:
             "protocol_seconds": round(decided_at - started, 3),
         }
         record["realised"] = execute.ros_realised(record, self.grid)
+        died = sorted(set(died) | set(self.processes.dead()))
+        if missing or died:
+            # a trial with an absent robot would be judged on fewer offers: biased, not valid
+            reasons = ([f"no answer from {', '.join(missing)}"] if missing else []) + (
+                [f"fleet processes exited: {', '.join(died)}"] if died else [])
+            record.update(error=f"invalid: {'; '.join(reasons)}", invalid=True,
+                          missing_answers=missing, exited=died)
         return record
+
+    def _missing_answers(self, rid: str) -> list[str]:
+        """Forklifts without an answer (offer or decline) to ``rid``, after a short grace for
+        answers still on their way to this runner."""
+        helpers = {r for r in self.robot_ids if r != REQUESTER}
+
+        def missing() -> list[str]:
+            return sorted(helpers - set(self.client.answers(rid)))
+
+        try:
+            self.client.wait_for(lambda: not missing(), ANSWER_GRACE,
+                                 f"every forklift's answer to {rid}")
+        except TimeoutError:
+            pass
+        return missing()
 
     def _world_after(self, step: int, timeout: float = 10.0):
         """The world state of simulator step ``step`` (or later)."""
@@ -562,12 +686,36 @@ def strategies_of(offers: list[dict], spec: exp2.TrialSpec, grid: GridMap
     return strategies.choose_all(offers, spec.help_site, grid.distance)
 
 
-def write_summary(out_dir: Path, results: list[dict], grid: GridMap) -> exp2.Summary:
-    """summary.md, summary.json, fig3_added_time.png and fig2_paths.png in ``out_dir``."""
+def remove_incomplete_bags(bags: Path) -> list[str]:
+    """Remove the bags in ``bags`` without ``metadata.yaml`` (a run killed while recording
+    leaves one, unreadable, for a trial that has no record); their names."""
+    import shutil
+
+    removed = []
+    if not bags.is_dir():
+        return removed
+    for bag_dir in sorted(bags.iterdir()):
+        if bag_dir.is_dir() and not (bag_dir / "metadata.yaml").is_file():
+            shutil.rmtree(bag_dir, ignore_errors=True)
+            removed.append(bag_dir.name)
+    return removed
+
+
+def write_summary(out_dir: Path, results: list[dict], grid: GridMap,
+                  failed: Sequence[dict] = (), stopped: str = "") -> exp2.Summary:
+    """summary.md, summary.json, fig3_added_time.png and fig2_paths.png in ``out_dir``.
+
+    ``results`` are the valid records (the figures); ``failed`` the records of trials that
+    failed or are invalid (counted and listed, never in the figures); ``stopped`` why the run
+    stopped early, if it did.
+    """
     from warehouse_experiments.exp2 import summarize
 
+    results = [r for r in results if "error" not in r]
     summary = exp2.summarize(results)
-    analysis = summarize.analyse(results, grid, execute_offers=False)
+    analysis = summarize.analyse([*results, *failed], grid, execute_offers=False)
+    if stopped:
+        analysis["stopped"] = stopped
     write_atomic(out_dir / "summary.md", summarize.markdown({"run": analysis}) + "\n")
     write_atomic(out_dir / "summary.json", json.dumps(analysis, indent=1))
     if results:
@@ -599,7 +747,12 @@ def write_summary(out_dir: Path, results: list[dict], grid: GridMap) -> exp2.Sum
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="run_trials", description="Experiment 2 of the paper through the real ROS nodes.")
+        prog="run_trials", description="Experiment 2 of the paper through the real ROS nodes.",
+        epilog="Exit status: 0 every trial valid; 3 the run finished but some trials failed or "
+               "are invalid (a robot did not answer, a fleet process exited; listed in "
+               "summary.md, run again by a rerun); 1 the run stopped early (a fleet process "
+               "could not be restarted) or no trial finished; 2 bad arguments; 130 "
+               "interrupted.")
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1, help="seed of the first trial")
     parser.add_argument("--strategies", default="optimal,closest,first")
@@ -635,6 +788,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     grid = GridMap.load(default_map_path())
     interrupted = False
     results: list[dict] = []
+    failed: list[dict] = []               # this run's failed or invalid trials
+    stopped = ""                          # why the run stopped before its last trial
     written: list[str] = []
     experiment = None
     todo = []
@@ -647,6 +802,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if results:
         print(f"run_trials: {len(results)} trials already recorded in {args.out}, "
               f"{len(todo)} to run", file=sys.stderr)
+    if not todo:                      # else the Experiment does it, as for every user of it
+        removed = remove_incomplete_bags(args.out / "bags")
+        if removed:
+            print(f"run_trials: removed {len(removed)} incomplete bags of an interrupted run "
+                  f"(no metadata.yaml; their trials have no record): {', '.join(removed)}",
+                  file=sys.stderr)
     try:
         if todo:
             experiment = Experiment(args.out, llm_backend=args.llm_backend,
@@ -654,14 +815,32 @@ def main(argv: Sequence[str] | None = None) -> int:
                                     max_steps=args.horizon + 40, record_bags=not args.no_bags,
                                     llm_memo=args.llm_memo)
         bar = tqdm(todo, desc="trials", unit="trial")
-        for seed in bar:
+        for n, seed in enumerate(bar):
             spec = exp2.generate_trial(grid, seed, horizon=args.horizon)
             try:
+                again = experiment.recover()
+                if again:
+                    tqdm.write(f"run_trials: restarted {', '.join(again)} (exited) before "
+                               f"trial seed {seed}")
+            except FleetDown as exc:
+                stopped = f"{exc}; {len(todo) - n} trials not run"
+                tqdm.write(f"run_trials: stopping: {stopped}")
+                break
+            try:
                 record = experiment.run_trial(spec, strategies)
+            except FleetDown as exc:
+                stopped = f"{exc}; {len(todo) - n - 1} trials not run"
+                record = {"trial": f"trial_{seed:06d}", "seed": seed, "error": str(exc)}
             except (TrialError, TimeoutError, ValueError) as exc:
                 record = {"trial": f"trial_{seed:06d}", "seed": seed, "error": str(exc)}
-                write_atomic(args.out / f"trial_{seed:06d}.json", json.dumps(record, indent=1))
-                tqdm.write(f"trial seed {seed}: {exc}")
+            if "error" in record:
+                if "spec" not in record:
+                    write_atomic(args.out / f"trial_{seed:06d}.json",
+                                 json.dumps(record, indent=1))
+                failed.append(record)
+                tqdm.write(f"trial seed {seed}: {record['error']}")
+                if stopped:
+                    break
                 continue
             written.append(record["trial"])
             results.append(record)
@@ -682,12 +861,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if experiment is not None:
             experiment.close()
+    if failed:
+        print(f"run_trials: {len(failed)} trials failed or are invalid (not in the figures; a "
+              f"rerun runs them again):", file=sys.stderr)
+        for record in failed[:20]:
+            print(f"  seed {record['seed']}: {record['error']}", file=sys.stderr)
+    if stopped:
+        print(f"run_trials: the run stopped early: {stopped}", file=sys.stderr)
     if not results:
         print("run_trials: no trial finished", file=sys.stderr)
         return 1
     results.sort(key=lambda r: r["seed"])
     try:
-        write_summary(args.out, results, grid)
+        write_summary(args.out, results, grid, failed=failed, stopped=stopped)
     except OSError as exc:
         print(f"run_trials: the {len(results)} trial records are complete, but the summary "
               f"could not be written: {exc}", file=sys.stderr)
@@ -695,7 +881,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print((args.out / "summary.md").read_text())
     print(f"\nresults: {args.out}/ (trial_*.json, summary.md, fig3_added_time.png, "
           f"fig2_paths.png{', bags/' if not args.no_bags else ''})")
-    return 130 if interrupted else 0
+    if interrupted:
+        return 130
+    if stopped:
+        return 1
+    return EXIT_SOME_INVALID if failed else 0
 
 
 def _recorded(path: Path, horizon: int) -> dict | None:
