@@ -29,8 +29,8 @@
     commit_margin: 20.0           #   + this margin (s), pushed on while the helper progresses
     max_reauctions: 3             # re-auctions after a lost/failed commitment, then give up
     helper_silence: 8.0           # s without a state from the committed helper: it is gone
-    intake_rate: 1.0              # help requests/s one requester may have priced here ...
-    intake_burst: 4               # ... and at once (more: dropped, counted, request_dropped)
+    intake_rate: 2.0              # help requests/s one requester may have priced here ...
+    intake_burst: 16              # ... and at once (more: dropped, counted, request_dropped)
     max_pricing: 4                # requesters priced at once; more are declined "busy"
     horizon: 40                   # planning horizon H in steps
     encoding: auto                # auto | general | compact

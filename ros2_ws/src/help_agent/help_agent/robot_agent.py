@@ -86,8 +86,8 @@ class IntakeConfig:
     most one request per requester is priced at a time (a newer one supersedes it); at most
     ``max_pricing`` requesters are priced at once, others are declined "busy"."""
 
-    rate: float = 1.0
-    burst: int = 4
+    rate: float = 2.0
+    burst: int = 16
     max_pricing: int = 4
 
     def __post_init__(self) -> None:

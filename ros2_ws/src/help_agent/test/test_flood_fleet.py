@@ -21,7 +21,7 @@ pytest.importorskip("cryptography")
 
 from help_common import names  # noqa: E402
 from help_common.keystore import Keystore, fleet_key_ids  # noqa: E402
-from help_msgs.msg import GridCell, HelpAck, HelpRequest  # noqa: E402
+from help_msgs.msg import GridCell, HelpRequest  # noqa: E402
 from help_msgs.srv import PlanPath  # noqa: E402
 from warehouse_experiments.harness.fleet_client import FleetClient  # noqa: E402
 
@@ -106,14 +106,19 @@ def test_a_signed_flood_does_not_starve_a_genuine_round(process_group, ros_domai
             if i == FLOOD // 2:
                 obs.raise_conflict("mobile_1", "c-genuine", X_C)
             obs.request_pub.publish(flooder.sign(_flood_request(i), names.HELP_REQUESTS))
-        rid = obs.request_of("mobile_1", timeout=30).request_id
-        ack = obs.committed(rid, timeout=4 * WINDOW + 30)
-        asked = obs.first_time("requests", lambda m: m.request_id == rid)
-        committed = obs.first_time("acks", lambda m: m.request_id == rid
-                                   and m.result == HelpAck.COMMITTED)
-        assert ack.helper_id in FORKLIFTS
-        assert committed - asked <= 2 * WINDOW, (
-            f"the genuine round took {committed - asked:.1f} s under the flood")
+        # the genuine round as mobile_1 itself reports it (its events, one clock): this
+        # observer's own reader of /help/requests is swamped by the 300 flood copies it sent,
+        # so the genuine request can be pushed out of its history before it is taken
+        request = obs.wait_for(lambda: next(
+            (e for e in obs.robot_events("mobile_1", "request")
+             if e.get("conflict_id") == "c-genuine"), None), 30, "mobile_1's genuine request")
+        rid = request["request_id"]
+        committed = obs.wait_for(lambda: next(
+            (e for e in obs.robot_events("mobile_1", "committed")
+             if e.get("request_id") == rid), None), 4 * WINDOW + 30, f"the commitment of {rid}")
+        assert committed["helper_id"] in FORKLIFTS
+        took = committed["t"] - request["t"]
+        assert took <= 2 * WINDOW, f"the genuine round took {took:.1f} s under the flood"
         for robot in FORKLIFTS:
             # each forklift priced only a few of the flood and said so in its events
             obs.wait_for(lambda robot=robot: any(
@@ -122,8 +127,9 @@ def test_a_signed_flood_does_not_starve_a_genuine_round(process_group, ros_domai
                 f"{robot} to report the rate-limited flood")
             priced = [e for e in obs.robot_events(robot, "request_received")
                       if e.get("requester_id") == "mobile_2"]
-            # the bucket: a burst of 4, then 1 a second (and a pricing that waited its turn)
-            assert len(priced) <= 4 + (time.monotonic() - start) + 2, (robot, len(priced))
+            # the bucket (robot defaults): a burst of 16, then 2 a second (and a pricing that
+            # waited its turn)
+            assert len(priced) <= 16 + 2 * (time.monotonic() - start) + 2, (robot, len(priced))
         with obs.lock:
             errors = [e for e in obs.events if e.get("event") == "callback_error"]
         assert errors == [], "a callback raised: a bug"

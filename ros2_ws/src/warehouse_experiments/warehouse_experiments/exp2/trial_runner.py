@@ -367,6 +367,7 @@ class Experiment:
         ``FleetDown`` when a process cannot be brought back (see ``FleetProcesses.respawn``)
         or does not come back within ``timeout`` seconds.
         """
+        stale = self._protocol_endpoints()     # a killed process's endpoints linger a while
         again = self.processes.respawn()
         if not again:
             return []
@@ -379,10 +380,48 @@ class Experiment:
             if not self._control.wait_for_service(timeout_sec=timeout):
                 raise TimeoutError(f"service {self._control.srv_name} did not come back")
             self.client.wait_for_robots(timeout=timeout)
+            for name in again:
+                if name in self.robot_ids:
+                    self._wait_peers_know(name, stale, timeout)
         except TimeoutError as exc:
             raise FleetDown(f"restarted {', '.join(again)}, but the fleet did not come back: "
                             f"{exc}") from None
         return again
+
+    def _protocol_endpoints(self) -> dict[str, set[tuple[str, bytes]]]:
+        """Namespace -> (kind, gid) of each writer to the requester's offer inbox and each
+        reader of the request broadcast, in this client's view of the graph."""
+        node = self.client.node
+        found: dict[str, set[tuple[str, bytes]]] = {}
+        for kind, infos in (
+                ("offers", node.get_publishers_info_by_topic(
+                    names.robot_topic(REQUESTER, names.OFFERS))),
+                ("requests", node.get_subscriptions_info_by_topic(names.HELP_REQUESTS))):
+            for info in infos:
+                found.setdefault(info.node_namespace, set()).add((kind, bytes(info.endpoint_gid)))
+        return found
+
+    def _wait_peers_know(self, robot: str, stale: dict[str, set[tuple[str, bytes]]],
+                         timeout: float) -> None:
+        """Wait until the restarted ``robot`` has taken up the protocol with the requester.
+
+        Why: the protocol topics are volatile; a request sent before the new process's reader
+        matched the requester's writer never reaches it (a trial run at once after a respawn
+        found the forklift silent, and was rightly judged invalid). A robot creates its writer
+        to a peer's offer inbox when it sees that peer, and subscribes the request broadcast at
+        start: both endpoints of the new process (gids the killed one did not have) in this
+        client's view mean discovery went both ways; the robot's own "peers" event may go out
+        before this client hears it.
+        """
+        namespace = f"/{robot}"
+        old = stale.get(namespace, set())
+
+        def taken_up() -> bool:
+            new = self._protocol_endpoints().get(namespace, set()) - old
+            return {kind for kind, _gid in new} == {"offers", "requests"}
+
+        self.client.wait_for(taken_up, timeout,
+                             f"{robot} to take up the protocol with {REQUESTER} after its restart")
 
     def close(self) -> None:
         try:
