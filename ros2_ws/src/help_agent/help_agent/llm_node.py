@@ -58,6 +58,8 @@ PARAMETERS = {
     "n_threads": (0, "llama.cpp threads (0 = every core)"),
     "max_queue": (64, "requests waiting at most; more are refused"),
     "max_per_client": (16, "requests of one client_id waiting at most; more are refused"),
+    "max_turn_seconds": (10.0, "a generation running this long while another client waits is "
+                              "cut (TIMEOUT); 0 = no limit"),
     "cache_entries": (16, "prompt prefixes whose KV state is kept (LRU)"),
     "cache_mb": (512, "memory for saved prefix states (MiB)"),
     "memo_entries": (256, "greedy answers remembered by request (0 = off)"),
@@ -84,6 +86,9 @@ class LlmNode(Node):
         max_queue, max_per_client = int(p["max_queue"]), int(p["max_per_client"])
         if max_queue < 1 or max_per_client < 1:
             raise SystemExit("llm_node: need max_queue >= 1 and max_per_client >= 1")
+        turn = float(p["max_turn_seconds"])
+        if not math.isfinite(turn) or turn < 0:
+            raise SystemExit("llm_node: need a finite max_turn_seconds >= 0 (0 = no limit)")
         #: one thread per request that can wait (queued + the one served) plus spare ones
         self.executor_threads = max_queue + 1 + SPARE_THREADS
         started = time.perf_counter()
@@ -92,7 +97,8 @@ class LlmNode(Node):
         self.service = llm_service.LlmService(
             model, max_queue=max_queue, cache_entries=int(p["cache_entries"]),
             cache_bytes=int(p["cache_mb"]) * 1024 * 1024,
-            memo_entries=max(0, int(p["memo_entries"])), max_per_client=max_per_client)
+            memo_entries=max(0, int(p["memo_entries"])), max_per_client=max_per_client,
+            max_turn_seconds=float(p["max_turn_seconds"]) or None)
         group = ReentrantCallbackGroup()
         self._diag_pub = self.create_publisher(String, names.LLM_DIAGNOSTICS, DIAGNOSTICS_QOS)
         qos = QoSProfile(depth=REQUEST_DEPTH, history=HistoryPolicy.KEEP_LAST,

@@ -25,6 +25,7 @@ The engine (``Engine`` protocol) is ``help_agent.llm.LlamaCppModel`` in the node
 
 from __future__ import annotations
 
+import math
 import statistics
 import threading
 import time
@@ -199,6 +200,10 @@ class FairQueue:
             return ticket
         return None
 
+    def others_waiting(self, client_id: str) -> bool:
+        """Whether a client other than ``client_id`` has a request queued."""
+        return any(client != client_id for client in self._queues)
+
     def drain(self) -> list[Ticket]:
         out = [t for items in self._queues.values() for t in items]
         self._queues.clear()
@@ -296,8 +301,13 @@ class LlmService:
                  cache_bytes: int = 512 * 1024 * 1024, min_prefix_tokens: int = 32,
                  memo_entries: int = 256, clock: Callable[[], float] = time.monotonic,
                  window: int = 200, max_per_client: int | None = None,
-                 grammar_entries: int = GRAMMAR_ENTRIES) -> None:
+                 grammar_entries: int = GRAMMAR_ENTRIES,
+                 max_turn_seconds: float | None = None) -> None:
         self.engine = engine
+        #: a generation that has run this long while another client waits is cut (answered
+        #: TIMEOUT), so one client's long requests delay another's by one turn at most
+        #: (issue #27: a 64-request flood made a genuine call wait 34 s); None = no limit
+        self.max_turn_seconds = max_turn_seconds
         self.clock = clock
         self.min_prefix_tokens = min_prefix_tokens
         self.cache = PrefixCache(cache_entries, cache_bytes)
@@ -505,8 +515,20 @@ class LlmService:
         self.prefix_counts[how] += 1
         prepared = self.clock()
 
+        turn_ends = (prepared + self.max_turn_seconds if self.max_turn_seconds is not None
+                     else math.inf)
+        preempted = False
+
         def should_stop() -> bool:
-            return ticket.cancelled or self.clock() >= ticket.deadline
+            nonlocal preempted
+            now = self.clock()
+            if ticket.cancelled or now >= ticket.deadline:
+                return True
+            if now >= turn_ends:
+                with self._cond:
+                    preempted = self._queue.others_waiting(req.client_id)
+                return preempted
+            return False
 
         out = self.engine.complete(req.prefix + req.suffix, grammar=grammar,
                                    max_tokens=req.max_tokens, stop=req.stop,
@@ -517,7 +539,10 @@ class LlmService:
         self.served_tokens["prompt_eval"] += out.prompt_eval_tokens + prefix_evaluated
         self.served_tokens["completion"] += out.completion_tokens
         status, error = OK, ""
-        if out.stopped_by_deadline or end > ticket.deadline:
+        if preempted:
+            status, error = TIMEOUT, (f"turn of {self.max_turn_seconds:g} s used up while "
+                                      "other clients waited (generation cut)")
+        elif out.stopped_by_deadline or end > ticket.deadline:
             status, error = TIMEOUT, f"deadline passed during generation ({end - start:.2f} s)"
         result = Result(status, text=out.text if status == OK else "", error=error,
                         prompt_tokens=out.prompt_tokens,

@@ -396,3 +396,31 @@ def test_the_stand_in_engine_answers_and_stops_at_its_deadline():
         assert cut.status == llm_service.TIMEOUT
     finally:
         svc.close()
+
+
+def test_a_long_generation_is_cut_after_its_turn_when_another_client_waits():
+    """Issue #27: a flooding client's long generations delayed a genuine call 34 s; with a
+    turn limit the genuine call waits one turn at most."""
+    svc = LlmService(llm_service.StandInEngine(step=0.01), memo_entries=0,
+                     max_turn_seconds=0.3)
+    try:
+        hog = svc.submit(req("flooder", max_tokens=1000, timeout=60.0))   # 10 s of tokens
+        started = time.monotonic()
+        genuine = svc.submit(req("picker_1", max_tokens=3, timeout=60.0))
+        cut = svc.answer(hog)
+        assert cut.status == llm_service.TIMEOUT and "turn" in cut.error
+        ok = svc.answer(genuine)
+        assert ok.status == llm_service.OK and ok.completion_tokens == 3
+        assert time.monotonic() - started < 5.0, "the genuine call waited out the hog"
+    finally:
+        svc.close()
+
+
+def test_a_long_generation_alone_is_not_cut_by_the_turn_limit():
+    svc = LlmService(llm_service.StandInEngine(step=0.01), memo_entries=0,
+                     max_turn_seconds=0.1)
+    try:
+        ok = svc.answer(svc.submit(req("a", max_tokens=40, timeout=30.0)))   # 0.4 s alone
+        assert ok.status == llm_service.OK and ok.completion_tokens == 40
+    finally:
+        svc.close()
