@@ -60,6 +60,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import (
 )
 
 from help_common import auth
+from help_common.files import write_atomic
 
 REGISTRY_FILE = "registry.json"
 PRIVATE_DIR = "private"
@@ -96,20 +97,7 @@ def default_keystore_dir(name: str) -> Path:
 
 def _atomic_write(path: Path, data: bytes, mode: int) -> None:
     """Write ``data`` to ``path`` with ``mode`` from the first byte on, then rename over."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        os.fchmod(fd, mode)
-        with os.fdopen(fd, "wb") as out:
-            out.write(data)
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    write_atomic(path, data, mode=mode, make_parents=False)
 
 
 def _check_owner_only(path: Path, what: str, forbidden: int = 0o077) -> os.stat_result:

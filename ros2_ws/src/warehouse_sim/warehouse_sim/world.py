@@ -685,24 +685,10 @@ def save_state(path: str, data: dict) -> None:
     A simulator killed while saving leaves the previous file whole, never a truncated one.
     """
     import json
-    import os
-    import tempfile
 
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as out:
-            json.dump(data, out, separators=(",", ":"))
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    from help_common.files import write_atomic
+
+    write_atomic(path, json.dumps(data, separators=(",", ":")))
 
 
 def load_state(path: str) -> dict | None:

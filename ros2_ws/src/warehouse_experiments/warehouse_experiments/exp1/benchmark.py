@@ -50,6 +50,7 @@ from typing import Any
 
 from help_agent.llm import LanguageModel, LanguageModelError, LlamaCppModel
 from help_agent.nl2tl import Translation, lift, rename_props, translate, translate_lifted
+from help_common.files import write_atomic
 from warehouse_experiments.exp1 import ltl_equivalence as eq
 from warehouse_experiments.exp1.dataset import (
     DatasetError,
@@ -840,12 +841,6 @@ def markdown_summary(rows: Sequence[Row], *, source: str = ITEMS_CSV) -> str:
         "",
     ]
     return "\n".join(lines)
-
-
-def write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def write_summary(out: str | Path) -> str:

@@ -16,15 +16,14 @@ import argparse
 import gzip
 import json
 import math
-import os
 import statistics
 import sys
-import tempfile
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from help_common.files import write_atomic
 from stl_planner.gridmap import GridMap, default_map_path
 from warehouse_experiments.exp2 import execute, stats, strategies
 
@@ -55,17 +54,7 @@ def load_records(source: Path) -> list[dict]:
 
 
 def write_atomic_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as out:
-            out.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, data)
 
 
 def pack(records: Sequence[Mapping], path: Path) -> None:

@@ -52,7 +52,6 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -64,6 +63,7 @@ import yaml
 from help_common import names
 from help_common.capabilities import default_capabilities
 from help_common.convert import cells_from_msgs, offer_from_record, offer_record
+from help_common.files import write_atomic
 from stl_planner.gridmap import GridMap, default_map_path
 from warehouse_bringup import fleet as fleet_launch
 from warehouse_bringup.supervisor import CONFIG_EXIT, die_with_parent, last_log_line
@@ -88,25 +88,6 @@ class TrialError(RuntimeError):
 
 class FleetDown(TrialError):
     """The fleet cannot be brought back (a process keeps dying): the run must stop."""
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as out:
-            out.write(text)
-            out.flush()
-            os.fsync(out.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def fleet_spec(n_forklifts: int, *, llm_backend: str, bidding_window: float,
