@@ -3,8 +3,15 @@
 # each as its own process; Ctrl-C stops them all cleanly (robots first, then simulator and
 # planner). The launcher prints the ROS domain it uses.
 #   scripts/launch_fleet.sh FLEET.yaml [--dry-run] [--log-dir DIR] [--grace SECONDS (5)]
-#                           [--settle SECONDS (1)] [--no-respawn]
-#     --dry-run      print the commands and exit
+#                           [--settle SECONDS (1)] [--no-respawn] [--domain N]
+#                           [--auth enforce|warn|off] [--keystore DIR]
+# The whole fleet file is checked before anything starts (keys of every section, robot
+# parameters and types, regions of tasks, STL, start cells, node parameters, the scenario):
+# every problem is printed with its line and key, and the exit status is 2.
+#     --dry-run      check, print domain, auth mode, keystore and the commands, exit; writes
+#                    no file and creates no keystore
+#     --domain N     ROS domain; precedence: --domain > exported ROS_DOMAIN_ID > the file's
+#                    'domain:' (an overridden one that differs is warned about)
 #     --log-dir DIR  write each process's output to DIR/<name>.log (default: this terminal)
 #     --grace S      seconds each process gets to stop after SIGINT
 #     --settle S     seconds to wait after starting the planner and the simulator

@@ -5,10 +5,15 @@
 #   scripts/test.sh --repeat N [ARGS]    the multi-process tests (pytest -m multiprocess) N times
 #                                        in a row, no retries; prints each run's time and result
 #                                        and exits non-zero unless all N runs passed
+#   scripts/test.sh -h|--help            print this text and exit (no setup, no tests)
 # .ci/run sets WAREHOUSE_HELP_STRICT=1: a missing optional dependency the project installs
 # (llama-cpp-python, the GGUF model, torch/transformers) then fails instead of skipping.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+case "${1:-}" in
+  -h|--help) sed -n '2,/^set -euo/p' "${BASH_SOURCE[0]}" | sed -e '$d' -e 's/^# \{0,1\}//'
+             exit 0 ;;
+esac
 repeat=0
 if [ "${1:-}" = "--repeat" ]; then
   repeat="${2:-}"

@@ -220,7 +220,7 @@ def _help(script: str, env: dict[str, str]) -> tuple[subprocess.CompletedProcess
 
 
 #: Scripts whose arguments, --help included, go on to another program (so no usage check).
-HELP_PASSES_ON = {"test.sh": "its arguments go to pytest after a set-up and ruff run"}
+HELP_PASSES_ON: dict[str, str] = {}   # scripts whose --help would do more than print help
 
 
 @pytest.mark.parametrize("command", SKIPPED_SCRIPTS, ids=lambda c: c.text[:60])

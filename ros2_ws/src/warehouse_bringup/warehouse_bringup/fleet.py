@@ -13,7 +13,8 @@ The fleet file (see ``config/fleet_demo.yaml``)::
       - {module: warehouse_sim.detector_node, name: conflict_detector, enabled: auto,
          parameters: {backend: opencv}}
     defaults: {strategy: optimal, llm_backend: template}   # parameters of every robot
-    domain: 7                                         # ROS_DOMAIN_ID (1-9 for fleets)
+    domain: 7                      # ROS_DOMAIN_ID (1-9 for fleets); --domain and an exported
+                                   # ROS_DOMAIN_ID win over it (a warning says so)
     auth: enforce                                     # enforce | warn | off (README, Security)
     keystore: ~/keys/demo                             # default: ~/.local/state/warehouse_help/...
     robots:
@@ -21,8 +22,9 @@ The fleet file (see ``config/fleet_demo.yaml``)::
          tasks: ["F(shelf_d)"]}
 
 Ctrl-C (or SIGTERM) stops the robots first, then the simulator and the planner: SIGINT, then
-SIGTERM after ``--grace`` seconds, then SIGKILL. Plain Python (no rclpy), so the fleet file
-checks are unit-tested.
+SIGTERM after ``--grace`` seconds, then SIGKILL. Before anything starts (``--dry-run`` too)
+``fleet_check`` checks the whole file and lists every problem with its line and key (exit 2).
+Plain Python (no rclpy), so the fleet file checks are unit-tested.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -98,14 +100,22 @@ def section_enabled(section: dict[str, Any], module: str, what: str) -> bool:
 
 
 def load_fleet(path: str | Path) -> Fleet:
-    """Read and check a fleet file."""
+    """Read a fleet file and check everything it says (``fleet_check``: every problem at once,
+    each with its line and key) before anything starts."""
+    from warehouse_bringup import fleet_check
+
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise FleetError(f"cannot read fleet file {path}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise FleetError(f"{path}: not valid YAML: {exc}") from None
-    return fleet_from_dict(data, source=str(path))
+    except UnicodeDecodeError:
+        raise FleetError(f"{path}: not UTF-8 text") from None
+    problems = fleet_check.check_fleet_text(text, str(path), base_dir=Path(path).parent)
+    if problems:
+        count = f"{len(problems)} problem{'s' if len(problems) > 1 else ''}"
+        shown = [p.replace("\n", "\n    ") for p in problems]
+        raise FleetError(f"{path}: {count}:\n  " + "\n  ".join(shown))
+    return fleet_from_dict(yaml.safe_load(text), source=str(path))
 
 
 def fleet_from_dict(data: Any, source: str = "<fleet>") -> Fleet:
@@ -184,6 +194,49 @@ def default_auth_mode() -> str:
     return "enforce"
 
 
+def keystore_folder(fleet: Fleet, keystore_dir: str | Path | None = None,
+                    name: str | None = None) -> Path | None:
+    """The keystore folder ``fleet`` uses (None with auth off); creates nothing."""
+    from help_common import keystore as ks
+
+    if (fleet.auth or default_auth_mode()) == "off":
+        return None
+    label = name or (Path(fleet.source).stem if fleet.source else "fleet")
+    return Path(keystore_dir or fleet.keystore or ks.default_keystore_dir(label)).expanduser()
+
+
+def resolve_domain(cli: int | None, environ: Mapping[str, str],
+                   file_domain: int | None) -> tuple[int | None, str, str]:
+    """The ROS domain, where it came from, and a warning ('' for none).
+
+    ROS users' order: ``--domain`` > an exported ``ROS_DOMAIN_ID`` > the fleet file's
+    ``domain``. The warning says when a lower one that differs is overridden (the issue #26
+    finding: an exported 41 was silently replaced by the file's 7)."""
+    from help_common.domains import check_domain
+
+    exported = str(environ.get("ROS_DOMAIN_ID", "") or "").strip()
+    if cli is not None:
+        domain, origin = check_domain(cli), "--domain"
+    elif exported:
+        try:
+            domain, origin = check_domain(exported), "$ROS_DOMAIN_ID"
+        except ValueError as exc:
+            raise FleetError(f"exported ROS_DOMAIN_ID={exported[:20]!r}: {exc}; unset it or "
+                             "pass --domain") from None
+    elif file_domain is not None:
+        return file_domain, "the fleet file's domain", ""
+    else:
+        return None, "default (0)", ""
+    lower = [(int(exported), "exported ROS_DOMAIN_ID")] if origin == "--domain" and \
+        exported.isdigit() else []
+    if file_domain is not None:
+        lower.append((file_domain, "the fleet file's domain"))
+    overridden = [f"{what} {value}" for value, what in lower if value != domain]
+    warning = (f"WARNING: ROS domain {domain} from {origin} overrides "
+               f"{' and '.join(overridden)}") if overridden else ""
+    return domain, origin, warning
+
+
 def security_env(fleet: Fleet, *, keystore_dir: str | Path | None = None,
                  name: str | None = None) -> dict[str, str]:
     """Environment of every process of ``fleet``: its auth mode and keystore (created with a
@@ -195,10 +248,8 @@ def security_env(fleet: Fleet, *, keystore_dir: str | Path | None = None,
         "ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")}
     if fleet.domain is not None:
         env["ROS_DOMAIN_ID"] = str(fleet.domain)
-    if mode != "off":
-        label = name or (Path(fleet.source).stem if fleet.source else "fleet")
-        folder = Path(keystore_dir or fleet.keystore or ks.default_keystore_dir(label))
-        folder = folder.expanduser()
+    folder = keystore_folder(fleet, keystore_dir, name)
+    if folder is not None:
         try:
             store = ks.Keystore.create(folder, ks.fleet_key_ids(r["id"] for r in fleet.robots))
         except (ks.KeystoreError, OSError) as exc:
@@ -270,8 +321,13 @@ def _param_args(params: dict[str, Any]) -> list[str]:
 
 def scenario_robots(fleet: Fleet) -> list[dict[str, Any]]:
     """The fleet's robots as simulator scenario entries (so they exist from step 0)."""
+    return scenario_robots_of(fleet.robots)
+
+
+def scenario_robots_of(robots: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Robot entries (``id`` and parameters) as simulator scenario entries."""
     out = []
-    for robot in fleet.robots:
+    for robot in robots:
         entry: dict[str, Any] = {"id": robot["id"],
                                  "type": robot.get("robot_type", PARAMETERS["robot_type"][0]),
                                  "start": list(robot.get("start_cell",
@@ -301,8 +357,10 @@ def llm_node_process(fleet: Fleet, *, python: str = sys.executable) -> ProcessSp
 
 def processes(fleet: Fleet, *, python: str = sys.executable,
               scenario_dir: str | None = None,
-              state_file: str | None = None) -> list[ProcessSpec]:
+              state_file: str | None = None, write_files: bool = True) -> list[ProcessSpec]:
     """Command lines of every process, in start order (planner, simulator, robots).
+
+    ``write_files`` False (``--dry-run``): the scenario file is named but not written.
 
     ``state_file``: where the simulator saves its world (a restarted one continues from it),
     unless the fleet file sets the simulator's ``state_file`` parameter itself.
@@ -324,9 +382,10 @@ def processes(fleet: Fleet, *, python: str = sys.executable,
                 raise FleetError(f"{fleet.source}: simulator.scenario must be a mapping")
             scenario = {**scenario, "robots": scenario.get("robots") or scenario_robots(fleet)}
             folder = Path(scenario_dir or tempfile.gettempdir())
-            folder.mkdir(parents=True, exist_ok=True)
             target = folder / f"fleet_scenario_{os.getpid()}.yaml"
-            target.write_text(yaml.safe_dump(scenario, sort_keys=False), encoding="utf-8")
+            if write_files:
+                folder.mkdir(parents=True, exist_ok=True)
+                target.write_text(yaml.safe_dump(scenario, sort_keys=False), encoding="utf-8")
             params["scenario_file"] = str(target)
         params.setdefault("robots", [r["id"] for r in fleet.robots])
         if state_file:
@@ -424,7 +483,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                "restarted simulator continues from its last world state (state file in "
                "--log-dir or the temporary folder, removed when the launcher stops).")
     ap.add_argument("fleet", help="fleet YAML (see warehouse_bringup/config/fleet_demo.yaml)")
-    ap.add_argument("--dry-run", action="store_true", help="print the commands and exit")
+    ap.add_argument("--dry-run", action="store_true",
+                    help="check the fleet file, print the domain, auth mode, keystore and the "
+                         "commands, and exit; writes no file and creates no keystore")
     ap.add_argument("--log-dir", type=Path, default=None,
                     help="write each process's output to DIR/<name>.log (default: terminal)")
     ap.add_argument("--grace", type=float, default=5.0,
@@ -434,8 +495,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-respawn", action="store_true",
                     help="do not restart processes that exit (default: restart with back-off)")
     ap.add_argument("--domain", type=int, default=None,
-                    help="ROS_DOMAIN_ID (default: the fleet file's 'domain', else "
-                         "$ROS_DOMAIN_ID)")
+                    help="ROS_DOMAIN_ID; precedence: --domain, then an exported "
+                         "$ROS_DOMAIN_ID, then the fleet file's 'domain' (a differing one "
+                         "that is overridden is warned about)")
     ap.add_argument("--auth", choices=("enforce", "warn", "off"), default=None,
                     help="authentication mode (default: the fleet file's 'auth', else enforce)")
     ap.add_argument("--keystore", default=None, help="keystore folder (created if missing)")
@@ -446,30 +508,37 @@ def main(argv: Sequence[str] | None = None) -> int:
         # simulator restarted by the supervisor continues from its last world
         state_file = Path(args.log_dir or tempfile.gettempdir()) / f"sim_state_{os.getpid()}.json"
         specs = processes(fleet, scenario_dir=str(args.log_dir or tempfile.gettempdir()),
-                          state_file=str(state_file))
-        if args.domain is not None:
-            from help_common.domains import check_domain
-
-            fleet.domain = check_domain(args.domain)
+                          state_file=str(state_file), write_files=not args.dry_run)
+        fleet.domain, origin, warning = resolve_domain(args.domain, os.environ, fleet.domain)
         fleet.auth = args.auth or fleet.auth
         env = {} if args.dry_run else security_env(fleet, keystore_dir=args.keystore)
         specs = with_keystore_views(specs, env.get("HELP_KEYSTORE"))
     except (FleetError, ValueError) as exc:
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2
+    if warning:
+        print(f"launch_fleet: {warning}", file=sys.stderr, flush=True)
     if args.dry_run:
+        folder = keystore_folder(fleet, args.keystore)
+        shown = "0" if fleet.domain is None else str(fleet.domain)
+        print(f"# ROS_DOMAIN_ID={shown} ({origin}), auth {fleet.auth or default_auth_mode()}, "
+              f"keystore {folder or '-'}"
+              f"{' (created at launch when missing)' if folder and not folder.exists() else ''}")
         for spec in specs:
             print(" ".join(shlex.quote(a) for a in spec.argv))
         return 0
     os.environ.update(env)
     os.environ.pop("HELP_KEYSTORE", None)     # each process gets its own view (-p keystore)
-    print(f"[fleet] ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, auth "
+    print(f"[fleet] ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} ({origin}), auth "
           f"{env['HELP_AUTH_MODE']}, keystore {env.get('HELP_KEYSTORE', '-')}", flush=True)
     try:
         return run(specs, log_dir=args.log_dir, grace=args.grace, settle=args.settle,
                    respawn=not args.no_respawn)
     finally:
         state_file.unlink(missing_ok=True)
+        if not args.log_dir:             # a scenario file in --log-dir stays with the logs
+            (Path(tempfile.gettempdir()) / f"fleet_scenario_{os.getpid()}.yaml").unlink(
+                missing_ok=True)
 
 
 if __name__ == "__main__":

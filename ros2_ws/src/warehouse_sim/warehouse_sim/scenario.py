@@ -46,6 +46,10 @@ from typing import Any
 
 from warehouse_sim.world import Cell, GridMapLike, StepEvent, World, WorldError, as_cell
 
+#: The top-level keys of a scenario (the fleet launcher checks a fleet file's scenario with it).
+SCENARIO_KEYS = frozenset({"name", "map", "robots", "pallets", "events", "random_conflicts",
+                           "robot_collisions"})
+
 
 class ScenarioError(ValueError):
     """A scenario file that cannot be read; the message says where and why."""
@@ -129,8 +133,7 @@ class Scenario:
 
     @classmethod
     def _from_dict(cls, data: dict[str, Any], base_dir: Path | None, source: str) -> Scenario:
-        known = {"name", "map", "robots", "pallets", "events", "random_conflicts",
-                 "robot_collisions"}
+        known = set(SCENARIO_KEYS)
         unknown = sorted(set(data) - known)
         if unknown:
             raise ScenarioError(f"{source}: unknown keys {unknown}; known: {sorted(known)}")
