@@ -30,10 +30,11 @@ MODULE_KEYS = {
 }
 ROS_MODULES = {"rclpy", "std_msgs", "std_srvs", "sensor_msgs", "rosgraph_msgs",
                "builtin_interfaces", "rcl_interfaces", "ament_index_python", "launch",
-               "launch_ros", "diagnostic_msgs", "rosidl_runtime_py", "help_msgs", "ros2_lite"}
+               "launch_ros", "diagnostic_msgs", "rosidl_runtime_py", "help_msgs", "ros2_lite",
+               "geometry_msgs", "nav_msgs", "visualization_msgs"}
 #: The intended layering (a package may only depend on packages to its left).
 ORDER = ["help_msgs", "help_common", "stl_planner", "help_agent", "warehouse_sim",
-         "warehouse_bringup", "warehouse_experiments"]
+         "warehouse_bringup", "warehouse_experiments", "warehouse_viz"]
 
 
 def _packages() -> dict[str, Path]:
