@@ -16,6 +16,7 @@ RUN --mount=type=cache,target=/var/cache/apt,sharing=locked \
     && apt-get update && apt-get install -y --no-install-recommends \
       python3-venv python3-pip python3-dev build-essential cmake git lbt \
       ros-jazzy-sensor-msgs ros-jazzy-std-srvs ros-jazzy-rosgraph-msgs \
+      ros-jazzy-nav-msgs ros-jazzy-visualization-msgs \
       ros-jazzy-ros2bag ros-jazzy-rosbag2-storage-mcap ros-jazzy-launch-ros
 
 WORKDIR /ws
