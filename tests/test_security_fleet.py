@@ -76,7 +76,9 @@ def secure_sim(ros_env, ros_domain, keystore, tmp_path_factory):
                              "--ros-args", "-r", "__ns:=/mobile_1"])
     node = TestNode(ros_domain, "security_test")
     try:
-        yield Harness(node, group, keystore)
+        harness = Harness(node, group, keystore)
+        harness.control_answers()
+        yield harness
     finally:
         node.close()
         group.stop()
@@ -115,6 +117,25 @@ class Harness:
         future = client.call_async(request)
         self.wait(predicate(f"an answer of {client.srv_name}", future.done), timeout=timeout)
         return future.result()
+
+    def control_answers(self, timeout: float = 60.0) -> None:
+        """Send a signed PAUSE, freshly signed each time, until the simulator answers one.
+
+        Why: a request sent right after the service became visible can be lost before the
+        server's reader matched this client (the first test of this module, run alone, waited
+        60 s for an answer that never came); a Control request cannot simply be re-sent, as
+        the second copy would be a replay."""
+        self.wait(services(self.control.srv_name), timeout=timeout)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            future = self.control.call_async(
+                self.control_request(Control.Request.PAUSE, self.operator))
+            try:
+                self.wait(predicate("an answer to a signed PAUSE", future.done), timeout=5.0)
+                return
+            except AssertionError:
+                continue
+        raise AssertionError(f"the simulator answered no signed PAUSE within {timeout} s")
 
     def control_request(self, command: int, signer: auth.Signer | None = None,
                         argument: str = "") -> Control.Request:

@@ -1,9 +1,11 @@
 """rosbag2 bags without rosbag2: write, inspect and replay them with the `rosbags` library.
 
-Bags written here are regular rosbag2 bags (metadata.yaml version 8, readable by the
-real `ros2 bag play/info` of Jazzy and later): each topic carries its type name, the
-RIHS01 type hash and the message definition, taken from rosbags' Jazzy type store plus
-the workspace's own interfaces (help_msgs) parsed from their installed .msg files.
+Bags written here look like Jazzy's rosbag2 bags (metadata.yaml version 9, `ros_distro:
+jazzy`, storage file NAME_0.mcap or NAME_0.db3; readable by the real `ros2 bag play/info` of
+Jazzy and later): each topic carries its type name, the RIHS01 type hash (metadata.yaml
+`type_description_hash`, MCAP channel metadata `topic_type_hash`) and the message definition,
+taken from rosbags' Jazzy type store plus the workspace's own interfaces (help_msgs) parsed
+from their installed .msg files. Older bags (version 8, NAME.mcap) are read as before.
 
 Plain API (no rclpy import), for scripts such as the trial runner::
 
@@ -46,13 +48,16 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.errors import ReaderError, WriterError
+from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from ros2_lite.errors import CliError
 from ros2_lite.typenames import normalize_type_name
 
-METADATA_VERSION = 8  # Jazzy's rosbag2 reads <= its own version; 8 is what Jazzy writes
+METADATA_VERSION = 9  # what Jazzy's rosbag2 writes (bags of version 8 are read as well)
+# rosbag2 writes the distro it was built for; rosbags would write 'rosbags'.
+ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 _INFINITE = QosTime(9223372036, 854775807)  # rmw's "infinite" duration
 
@@ -129,6 +134,61 @@ def to_bag_qos(profile: Any) -> Qos:
 # ----------------------------------------------------------------------------- writing
 
 
+class _McapStorage(McapWriter):
+    """rosbags' MCAP writer with rosbag2 Jazzy's file name and channel metadata.
+
+    The file is NAME_0.mcap (the first split, as rosbag2 names it; renamed while open, the
+    handle stays valid), channels carry `topic_type_hash` next to `offered_qos_profiles`,
+    and the embedded rosbag2 metadata record names the distro.
+    """
+
+    def __init__(self, path: Path, compression: Any) -> None:
+        super().__init__(path, compression)
+        target = path / f'{path.name}_0.mcap'
+        os.replace(self.path, target)
+        self.path = target
+
+    def add_connection(self, connection: Any, offered_qos_profiles: str) -> None:
+        metadata = bytearray()
+        for key, value in (('offered_qos_profiles', offered_qos_profiles),
+                           ('topic_type_hash', connection.digest or '')):
+            chunk = _BytesSink()
+            write_string(chunk, key)
+            write_string(chunk, value)
+            metadata += chunk.data
+        self.channels.append(Channel(
+            connection.id, connection.msgtype, connection.topic,
+            connection.ext.serialization_format, bytes(metadata)))
+        self.channel_stats[connection.id] = 0
+        write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, _with_distro(metadata))
+
+
+class _BytesSink:
+    """The write() target rosbags' record helpers need, collecting bytes."""
+
+    def __init__(self) -> None:
+        self.data = bytearray()
+
+    def write(self, data: bytes | memoryview) -> int:
+        self.data += data
+        return len(data)
+
+
+def _with_distro(metadata_text: str) -> str:
+    """rosbags' metadata YAML text with rosbag2's ros_distro instead of 'rosbags'."""
+    return metadata_text.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}')
+
+
+class _Writer(Writer):
+    """rosbags' Writer with the MCAP storage above."""
+
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _McapStorage}
+
+
+
 class BagRecorder:
     """Write serialized (CDR) messages into a new rosbag2 bag directory.
 
@@ -148,8 +208,8 @@ class BagRecorder:
             raise CliError(f"output folder '{self.path}' already exists")
         self.storage = storage
         self.typestore = typestore if typestore is not None else default_typestore()
-        self._writer = Writer(self.path, version=METADATA_VERSION,
-                              storage_plugin=STORAGES[storage])
+        self._writer = _Writer(self.path, version=METADATA_VERSION,
+                               storage_plugin=STORAGES[storage])
         # An empty custom_data would be written as null, which Jazzy's yaml-cpp reader rejects.
         self._writer.set_custom_data('recorded_by', 'ros2_lite')
         try:
@@ -205,6 +265,22 @@ class BagRecorder:
         if not self._closed:
             self._closed = True
             self._writer.close()
+            self._finish_metadata()
+
+    def _finish_metadata(self) -> None:
+        """metadata.yaml as rosbag2 Jazzy writes it: the distro, and NAME_0.db3 for sqlite3
+        (renamed only now: an open SQLite database must keep its name for its journal)."""
+        meta_path = self.path / 'metadata.yaml'
+        text = _with_distro(meta_path.read_text(encoding='utf-8'))
+        if self.storage == 'sqlite3':
+            old, new = f'{self.path.name}.db3', f'{self.path.name}_0.db3'
+            if (self.path / old).is_file():
+                os.replace(self.path / old, self.path / new)
+                text = text.replace(f'- {old}\n', f'- {new}\n').replace(
+                    f'path: {old}\n', f'path: {new}\n')
+        tmp = meta_path.with_suffix('.yaml.tmp')
+        tmp.write_text(text, encoding='utf-8')
+        os.replace(tmp, meta_path)
 
     def __enter__(self) -> BagRecorder:
         return self

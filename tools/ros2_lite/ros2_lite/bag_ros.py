@@ -23,7 +23,8 @@ import os
 import re
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 from rclpy.duration import Duration
@@ -36,6 +37,7 @@ from ros2_lite.session import Session, expand_name, is_hidden
 from ros2_lite.typenames import load_interface
 
 RECORD_DEPTH = 100  # generous queue: a recorder should not drop bursts
+DRAIN_STEPS = 50  # callbacks taken after a stop request before the bag is closed
 Logger = Callable[[str], None]
 
 
@@ -50,19 +52,48 @@ def _recording_qos(offers: list[Any]) -> QoSProfile:
     )
 
 
+def _early_qos() -> QoSProfile:
+    """QoS of a subscription made before its publishers are known: reliable and volatile
+    match the fleet's protocol writers (reliable, volatile or transient local)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def read_known_topics(path: str | os.PathLike[str]) -> dict[str, str]:
+    """A known-topics file: one 'TOPIC TYPE' a line ('#' starts a comment), e.g.
+    '/mobile_1/help/offers help_msgs/msg/HelpOffer'. Bad lines are a CliError."""
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except OSError as exc:
+        raise CliError(f"cannot read known-topics file '{path}': {exc.strerror}") from None
+    topics: dict[str, str] = {}
+    for number, line in enumerate(text.splitlines(), 1):
+        words = line.split('#', 1)[0].split()
+        if not words:
+            continue
+        if len(words) != 2:
+            raise CliError(f"known-topics file '{path}' line {number}: expected "
+                           f"'TOPIC TYPE', got '{line.strip()}'")
+        topics[expand_name(words[0])] = words[1]
+    return topics
+
+
 class NodeRecorder:
     """Subscribe (raw) to topics of a node's graph and write what arrives into a BagRecorder.
 
     topics: exact names to record; all_topics: everything visible (hidden ones only with
     include_hidden); regex/exclude: patterns on the topic name. Call poll() periodically:
     it subscribes to wanted topics once they have a publisher (so their QoS can be matched).
+    known_topics (topic -> type): wanted ones are subscribed at once, before discovery, so
+    their first (volatile) messages are not lost (see _subscribe_early).
     """
 
     def __init__(
         self, node: Node, recorder: BagRecorder, topics: Iterable[str] = (),
         all_topics: bool = False, regex: str | None = None, exclude: str | None = None,
         include_hidden: bool = False, stamp_ns: Callable[[], int] = time.time_ns,
-        log: Logger | None = None,
+        log: Logger | None = None, known_topics: Mapping[str, str] | None = None,
     ) -> None:
         self.node = node
         self.recorder = recorder
@@ -79,6 +110,11 @@ class NodeRecorder:
         self._subscriptions: dict[str, Any] = {}
         self._skipped: set[str] = set()
         self._stopped = False
+        # Topics subscribed before discovery (reliable, volatile), by their known type.
+        self._early: dict[str, str] = {}
+        self._unchecked: set[str] = set()  # early ones whose publishers' QoS is not seen yet
+        for topic, type_name in (known_topics or {}).items():
+            self._subscribe_early(expand_name(topic), type_name)
 
     def wanted(self, topic: str) -> bool:
         """Whether topic matches the selection."""
@@ -100,10 +136,44 @@ class NodeRecorder:
         subscription = self._subscriptions.get(topic)
         return subscription.get_publisher_count() if subscription is not None else 0
 
+    def _subscribe_early(self, topic: str, type_name: str) -> None:
+        """Subscribe now, before any publisher is seen, so that no early volatile message of
+        a known topic is lost; the topic enters the bag with its first message (and the
+        publishers' QoS seen then)."""
+        if topic in self._subscriptions or not self.wanted(topic):
+            return
+        try:
+            msg_class = load_interface(type_name)
+        except CliError as exc:
+            self._skip(topic, str(exc))
+            return
+        self._early[topic] = type_name
+        self._unchecked.add(topic)
+        self._subscriptions[topic] = self.node.create_subscription(
+            msg_class, topic, self._writer_for(topic), _early_qos(), raw=True)
+        self.log(f"Subscribed to topic '{topic}' (known topic, before discovery)")
+
+    def _adapt_early(self, topic: str) -> None:
+        """Replace an early reliable subscription that a best-effort publisher cannot serve
+        (reliable readers do not match best-effort writers) by one adapted to the offers."""
+        offers = [i.qos_profile for i in self.node.get_publishers_info_by_topic(topic)]
+        if not offers:
+            return
+        self._unchecked.discard(topic)
+        if not any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offers):
+            return
+        msg_class = load_interface(self._early[topic])
+        self.node.destroy_subscription(self._subscriptions.pop(topic))
+        self._subscriptions[topic] = self.node.create_subscription(
+            msg_class, topic, self._writer_for(topic), _recording_qos(offers), raw=True)
+        self.log(f"Resubscribed to topic '{topic}' with the publishers' QoS (best effort)")
+
     def poll(self) -> None:
         """Subscribe to newly discovered wanted topics (nothing after stop())."""
         if self._stopped:
             return
+        for topic in list(self._unchecked):
+            self._adapt_early(topic)
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self._subscriptions or topic in self._skipped or not self.wanted(topic):
                 continue
@@ -126,9 +196,25 @@ class NodeRecorder:
 
     def _writer_for(self, topic: str) -> Callable[[bytes], None]:
         def write(data: bytes) -> None:
-            if not self._stopped:
-                self.recorder.write(topic, data, self.stamp_ns())
+            if self._stopped:
+                return
+            if not self.recorder.has_topic(topic):  # an early (known-topic) subscription
+                offers = [i.qos_profile
+                          for i in self.node.get_publishers_info_by_topic(topic)]
+                try:
+                    self.recorder.add_topic(topic, self._early.get(topic, ''), offers)
+                except CliError as exc:
+                    self._stop_topic(topic, str(exc))
+                    return
+            self.recorder.write(topic, data, self.stamp_ns())
         return write
+
+    def _stop_topic(self, topic: str, why: str) -> None:
+        subscription = self._subscriptions.pop(topic, None)
+        self._unchecked.discard(topic)
+        if subscription is not None:
+            self.node.destroy_subscription(subscription)
+        self._skip(topic, why)
 
     def _skip(self, topic: str, why: str) -> None:
         self._skipped.add(topic)
@@ -147,7 +233,7 @@ def record(
     all_topics: bool = False, regex: str | None = None, exclude: str | None = None,
     include_hidden: bool = False, polling_interval: float = 0.1,
     session: Session | None = None, duration: float | None = None,
-    domain_id: int | None = None,
+    domain_id: int | None = None, known_topics: Mapping[str, str] | None = None,
 ) -> dict[str, int]:
     """Record until a stop is requested (Ctrl-C) or duration seconds; returns counts.
 
@@ -166,8 +252,8 @@ def record(
     try:
         with BagRecorder(path, storage=storage) as recorder:
             return _record_loop(sess, recorder, NodeRecorder(
-                sess.node, recorder, topics, all_topics, regex, exclude, include_hidden),
-                polling_interval, duration)
+                sess.node, recorder, topics, all_topics, regex, exclude, include_hidden,
+                known_topics=known_topics), polling_interval, duration)
     finally:
         if session is None:
             sess.close()
@@ -186,6 +272,10 @@ def _record_loop(sess: Session, recorder: BagRecorder, watcher: NodeRecorder,
                 logger.info('Recording...')
                 announced = True
             sess.spin_for(polling_interval)
+        # messages already received (a reliable writer saw them acknowledged) are written
+        # too: take what is ready without waiting, a bounded number of times
+        for _ in range(DRAIN_STEPS):
+            sess.executor.spin_once(timeout_sec=0.0)
     finally:
         watcher.stop()  # no callback may write once the bag is being closed
     counts = {name: recorder.message_count(name) for name in recorder.topics}

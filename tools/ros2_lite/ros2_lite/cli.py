@@ -120,6 +120,10 @@ def _register_bag(subparsers: Any) -> None:
                    help='Milliseconds between checks for new topics (default: 100)')
     p.add_argument('--max-duration', type=float, default=None,
                    help='Stop recording after this many seconds (ros2_lite extension)')
+    p.add_argument('--known-topics', default=None, metavar='FILE',
+                   help="'TOPIC TYPE' lines: those of them that are selected are subscribed "
+                        'at once, before discovery, so their first volatile messages are '
+                        'recorded (ros2_lite extension; e.g. the fleet\'s protocol topics)')
     p.set_defaults(func=cmd_bag_record)
 
     p = verbs.add_parser('info', help='Print information about a bag to the screen')
@@ -164,7 +168,7 @@ def cmd_bag_record(args: argparse.Namespace) -> int:
     """Record until Ctrl-C; the bag is closed properly on SIGINT/SIGTERM."""
     import datetime
 
-    from ros2_lite.bag_ros import record
+    from ros2_lite.bag_ros import read_known_topics, record
     from ros2_lite.session import Session
 
     output = args.output or datetime.datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
@@ -172,12 +176,13 @@ def cmd_bag_record(args: argparse.Namespace) -> int:
         raise CliError(f"output folder '{output}' already exists")
     if args.polling_interval <= 0:
         raise CliError('--polling-interval must be > 0')
+    known = read_known_topics(args.known_topics) if args.known_topics else None
     with Session('rosbag2_recorder', hidden=False, enable_rosout=True) as session:
         record(output, [*args.topics, *args.topics_option], storage=args.storage,
                all_topics=args.all, regex=args.regex, exclude=args.exclude,
                include_hidden=args.include_hidden_topics,
                polling_interval=args.polling_interval / 1000.0, session=session,
-               duration=args.max_duration)
+               duration=args.max_duration, known_topics=known)
     return 0
 
 

@@ -122,8 +122,14 @@ def register(subparsers: Any) -> None:
     p = verbs.add_parser('load', help='Load parameter file for a node')
     p.add_argument('node_name', help='Name of the ROS node')
     p.add_argument('parameter_file', help='Parameter file (the format `param dump` prints)')
-    p.add_argument('--use-wildcard', action='store_true',
-                   help="Load parameters in the '/**' namespace into the node")
+    # Jazzy applies '/**' sections by default (--no-use-wildcard turns that off);
+    # --use-wildcard stays accepted for scripts written against older tools.
+    wildcard = p.add_mutually_exclusive_group()
+    wildcard.add_argument('--no-use-wildcard', dest='use_wildcard', action='store_false',
+                          help="Do not load parameters in the '/**' namespace into the node")
+    wildcard.add_argument('--use-wildcard', dest='use_wildcard', action='store_true',
+                          help="Load parameters in the '/**' namespace (the default)")
+    p.set_defaults(use_wildcard=True)
     _add_common(p)
     p.set_defaults(func=cmd_load)
 
@@ -342,9 +348,10 @@ def flatten_parameters(tree: dict[str, Any], prefix: str = '') -> dict[str, Any]
     return flat
 
 
-def parameters_from_file(path: str, node_name: str, use_wildcard: bool) -> list[ParameterMsg]:
+def parameters_from_file(path: str, node_name: str,
+                         use_wildcard: bool = True) -> list[ParameterMsg]:
     """Parameter messages for node_name from a parameter file ('/node' or 'node' key;
-    '/**' too with use_wildcard, overridden by the node's own entries)."""
+    '/**' too with use_wildcard (Jazzy's default), overridden by the node's own entries)."""
     try:
         data = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
     except OSError as exc:

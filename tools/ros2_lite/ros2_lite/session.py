@@ -31,19 +31,25 @@ from ros2_lite.errors import CliError
 
 PROGRAM = 'ros2'  # argv[0] handed to rcl
 SPIN_STEP = 0.1  # seconds; bounds the reaction time to Ctrl-C
-DEFAULT_SPIN_TIME = 1.0  # discovery wait of graph queries (real tool: --spin-time)
-# Without the real tool's daemon every query starts with an empty graph; Fast DDS sometimes
-# needs up to one participant re-announcement (3 s) to see a peer, so an empty graph is
-# given until this long before it is believed.
-EMPTY_GRAPH_PATIENCE = 3.0
-# Peers and their endpoints arrive one by one (slowly on a loaded machine): a listing is
-# taken once nothing changed for this long, so it is not cut off after the first peer.
-GRAPH_QUIET = 0.5
+# Minimum discovery wait of listings and `node info` (real tool: --spin-time). Without a
+# daemon every query starts from an empty graph and peers (then their node names, then their
+# endpoints) arrive one by one, slowly on a loaded machine.
+DEFAULT_SPIN_TIME = 1.5
+# Fast DDS sometimes needs up to one participant re-announcement (every 3 s) to see a peer,
+# later on a loaded machine (a `node list -c` beside four other listings under CPU load once
+# saw no peer in 3 s), so an empty graph is given until this long before it is believed.
+EMPTY_GRAPH_PATIENCE = 5.0
+# A listing is taken once the set of (nodes, each node's endpoints) has not changed for this
+# long after the minimum spin time, so it is not cut off after the first peers. A starved
+# peer answers our discovery late: with 1 s, a listing beside four others under full CPU
+# load once missed a whole process of three nodes.
+GRAPH_QUIET = 2.0
 # A name asked for that is still missing after the other peers' graph stayed unchanged this
 # long is taken as absent (longer than GRAPH_QUIET: a miss costs an error, not a short list).
-MISSING_QUIET = 1.5
-# Extra time a changing graph may take beyond max(spin time, EMPTY_GRAPH_PATIENCE).
-GRAPH_EXTRA = 2.0
+MISSING_QUIET = 2.5
+# Extra time a changing graph may take beyond max(spin time, EMPTY_GRAPH_PATIENCE): every
+# wait ends by then, stable or not.
+GRAPH_EXTRA = 5.0
 
 GraphSignature = tuple[tuple[Any, ...], ...]
 
@@ -113,13 +119,37 @@ class Session:
         return done()
 
     def graph_signature(self) -> GraphSignature:
-        """Everything a listing shows (nodes, topics, services with types) as one value."""
+        """Everything a listing shows as one value: nodes, topics and services with types,
+        and per node its publishers, subscribers, servers and clients.
+
+        The per-node part matters: a peer's node name arrives before its endpoints, and a
+        listing or `node info` taken in between is incomplete although names look stable.
+        """
         node = self.node
+        own = (node.get_name(), node.get_namespace())
+        nodes = tuple(sorted(node.get_node_names_and_namespaces()))
+        per_node = tuple((name, namespace, self._node_endpoints(name, namespace))
+                         for name, namespace in nodes if (name, namespace) != own)
         return (
-            tuple(sorted(node.get_node_names_and_namespaces())),
+            nodes,
             tuple(sorted((n, tuple(t)) for n, t in node.get_topic_names_and_types())),
             tuple(sorted((n, tuple(t)) for n, t in node.get_service_names_and_types())),
+            per_node,
         )
+
+    def _node_endpoints(self, name: str, namespace: str) -> tuple[Any, ...]:
+        """Sorted endpoint names of one node; a node that vanished in between has none."""
+        node = self.node
+        result = []
+        for query in (node.get_publisher_names_and_types_by_node,
+                      node.get_subscriber_names_and_types_by_node,
+                      node.get_service_names_and_types_by_node,
+                      node.get_client_names_and_types_by_node):
+            try:
+                result.append(tuple(sorted(n for n, _ in query(name, namespace))))
+            except Exception:  # noqa: BLE001 - NodeNameNonExistentError: left the graph
+                result.append(('<gone>',))
+        return tuple(result)
 
     def visible_names(self) -> set[str]:
         """Fully qualified node, topic and service names currently on the graph."""
@@ -135,8 +165,9 @@ class Session:
         """Discovery wait of graph queries (no daemon keeps a warm graph for us).
 
         names given (nodes, topics or services, fully qualified): return as soon as all of
-        them are visible and, with settle > 0, the graph then stayed unchanged for settle
-        seconds (a node's endpoints arrive after its name). Names are given up on once
+        them are visible and, with settle > 0, at least spin_time passed and the graph
+        (every node's endpoints included) then stayed unchanged for settle seconds (a
+        node's endpoints arrive after its name). Names are given up on once
         other nodes are visible and the graph stayed unchanged for MISSING_QUIET seconds
         (at least spin_time in all), or after deadline (default max(spin_time,
         EMPTY_GRAPH_PATIENCE)) seconds.
@@ -160,7 +191,8 @@ class Session:
             quiet_for = now - changed
             if wanted:
                 present = wanted <= self.visible_names()
-                if present and quiet_for >= settle:
+                if present and quiet_for >= settle and (
+                        settle <= 0 or now - start >= spin_time):
                     return True
                 peers = any(n != own for n in signature[0])
                 if not present and (now - start >= base or (

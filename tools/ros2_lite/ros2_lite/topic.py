@@ -43,9 +43,11 @@ UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # what rmw reports before a peer's node in
 def add_spin_time(parser: argparse.ArgumentParser) -> None:
     """--spin-time: how long graph queries wait for discovery (no daemon here)."""
     parser.add_argument('--spin-time', type=float, default=DEFAULT_SPIN_TIME,
-                        help=f'seconds to wait at least for discovery (default: '
-                             f'{DEFAULT_SPIN_TIME}); longer while the graph still changes, '
-                             f'up to {EMPTY_GRAPH_PATIENCE:g} s while no other node is seen')
+                        help=f'minimum seconds to wait for discovery of listings and '
+                             f'node/topic info (default: {DEFAULT_SPIN_TIME}); then on until '
+                             f'the nodes and their endpoints have not changed for '
+                             f'{GRAPH_QUIET:g} s, up to {EMPTY_GRAPH_PATIENCE:g} s while no '
+                             f'other node is seen')
 
 
 def register(subparsers: Any) -> None:

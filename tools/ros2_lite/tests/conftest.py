@@ -121,9 +121,14 @@ def start(ros_env: dict[str, str]) -> Iterator[Callable[..., Background]]:
     started: list[Background] = []
 
     def _start(*args: str, helper: bool = False, env: dict[str, str] | None = None,
-               ready_timeout: float = 20.0) -> Background:
+               ready_timeout: float = 20.0, script: Path | None = None) -> Background:
+        """helper: fleet_helper.py (fast announcements); script: another stand-in script
+        that prints a "ready" line (default discovery settings); else `ros2 ARGS`."""
         run_env = dict(env or ros_env)
-        if helper:
+        if script is not None:
+            cmd = [sys.executable, str(script), *args]
+            helper = True
+        elif helper:
             run_env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FAST_ANNOUNCE)
             cmd = [sys.executable, str(HELPER), *args]
         else:

@@ -221,3 +221,56 @@ def test_play_paused_remapped_and_filtered(start, ros2, ros_env, tmp_path) -> No
     # The conflict was due between the first two requests; excluded, it never came.
     assert not any(r.get('topic') == '/robot1/conflicts' for r in listener.records())
     listener.stop()
+
+
+def test_record_all_subscribes_to_known_topics_before_discovery(start, ros_env,
+                                                                tmp_path) -> None:
+    """`bag record -a --known-topics FILE`: the protocol topic is read before any publisher
+    exists, so the first offers of a trial (volatile, sent once) end up in the bag."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+
+    from help_msgs.msg import HelpOffer
+
+    offers = '/mobile_1/help/offers'
+    known = tmp_path / 'known_topics.txt'
+    known.write_text(f'# fleet protocol topics\n{offers} help_msgs/msg/HelpOffer\n'
+                     '/mobile_1/help/acks help_msgs/msg/NoSuchType\n')
+    path = tmp_path / 'early'
+    recorder = start('bag', 'record', '-a', '--known-topics', str(known), '-o', str(path))
+    assert recorder.wait_for(
+        lambda _l: f"Subscribed to topic '{offers}' (known topic" in recorder.stderr
+        and "Not recording topic '/mobile_1/help/acks'" in recorder.stderr,  # unknown type
+        20), recorder.stderr
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    try:
+        node = rclpy.create_node('offer_sender', context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def spin_until(done, timeout: float) -> bool:
+            end = time.monotonic() + timeout
+            while not done() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            return done()
+
+        # the bag's reader is on the graph while the topic has no writer at all
+        assert spin_until(lambda: node.count_subscribers(offers) >= 1, 20)
+        assert node.count_publishers(offers) == 0
+        publisher = node.create_publisher(HelpOffer, offers, 10)
+        assert spin_until(lambda: publisher.get_subscription_count() >= 1, 20)
+        for i in range(4):
+            publisher.publish(HelpOffer(request_id='r1', helper_id=f'forklift_{i}'))
+        assert publisher.wait_for_all_acked(Duration(seconds=10))
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert recorder.stop(signal.SIGINT) == 0, recorder.stderr
+    info = bag.read_info(path)
+    assert info.counts().get(offers) == 4
+    assert next(t.type for t in info.topics if t.name == offers) == 'help_msgs/msg/HelpOffer'
+    got = [bag.deserialize(d, ty).helper_id for t, ty, _s, d in bag.iter_messages(path)
+           if t == offers]
+    assert got == [f'forklift_{i}' for i in range(4)]

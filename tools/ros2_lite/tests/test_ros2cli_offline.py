@@ -248,7 +248,7 @@ def test_bag_round_trip(tmp_path: Path, storage: str) -> None:
     path = tmp_path / 'trial'
     start, sent = _write_requests(path, storage)
     info = bag.read_info(path)
-    assert info.storage == storage and info.message_count == 6 and info.version == 8
+    assert info.storage == storage and info.message_count == 6 and info.version == 9
     assert info.counts() == {'/help/requests': 5, '/robot1/conflicts': 1}
     assert info.start_ns == start and info.duration_ns == 4 * 10**8
     got = [(t, s, bag.deserialize(d, ty)) for t, ty, s, d in bag.iter_messages(path)]
@@ -266,7 +266,7 @@ def test_bag_metadata_carries_real_type_hashes(tmp_path: Path) -> None:
     path = tmp_path / 'trial'
     _write_requests(path, 'mcap')
     meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    assert meta['version'] == 8 and meta['storage_identifier'] == 'mcap'
+    assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
     assert isinstance(meta['custom_data'], dict)  # null would break Jazzy's reader
     share = Path(get_package_share_directory('help_msgs'))
     generated = json.loads((share / 'msg' / 'HelpRequest.json').read_text())

@@ -88,7 +88,7 @@ def test_dump_then_load(ros2, fleet, tmp_path) -> None:
     path = tmp_path / 'params.yaml'
     path.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'max_speed': 0.5}},
                                     NODE: {'ros__parameters': values}}))
-    load = ros2('param', 'load', NODE, str(path), '--use-wildcard')
+    load = ros2('param', 'load', NODE, str(path))  # '/**' applies by default (Jazzy)
     assert load.returncode == 1
     assert 'Set parameter capacity successful\n' in load.stdout
     assert 'Set parameter limits.lift_height successful\n' in load.stdout
