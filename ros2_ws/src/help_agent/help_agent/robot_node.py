@@ -99,12 +99,13 @@ from help_agent.robot_agent import (
     Watch,
 )
 from help_agent.thinker import LogLine, Thinker
-from help_common import auth, names, validation
+from help_common import names, validation
 from help_common.convert import offer_from_msg
 from help_common.qos import CONFLICT_QOS, EVENTS_QOS, PROTOCOL_QOS, STATE_QOS, WORLD_QOS
 from help_common.secure_io import (
     AuthContext,
     auth_from_node,
+    authorize_request,
     make_signed_publisher,
     make_verified_subscription,
 )
@@ -315,23 +316,13 @@ class RobotNode(Node):
                     ) -> Control.Response:
         """The signed way to reset or reconfigure the robot (the only one in auth mode
         enforce): signed by one of ``control_signers``, as the simulator's ~/control."""
-        ctx = self._auth_context()
-        if ctx.mode != "off" and ctx.verifier is not None:
-            try:
-                allowed = [str(s) for s in self.values["control_signers"]]
-                verdict = ctx.verifier.verify(request, self._control_name, allowed)
-            except Exception as exc:  # noqa: BLE001 - a malformed request must not kill us
-                verdict = auth.Verdict(False, "malformed", detail=str(exc)[:200])
-            if not verdict.ok:
-                if ctx.stats.count(verdict):
-                    self.get_logger().warning(
-                        f"control request from {verdict.signer[:80] or 'an unsigned caller'} "
-                        f"{'refused' if ctx.enforcing else 'accepted (auth warn)'}: "
-                        f"{verdict.reason} {verdict.detail}".rstrip())
-                if ctx.enforcing:
-                    response.success = False
-                    response.message = f"not authorised: {verdict.reason}"
-                    return response
+        refusal = authorize_request(
+            self._auth_context(), request, self._control_name, self.values["control_signers"],
+            self.get_logger().warning)
+        if refusal:
+            response.success = False
+            response.message = refusal
+            return response
         command = int(request.command)
         if command == Control.Request.RESET:
             self._run(self.agent.reset("~/control RESET", _mono(), self._nonce()))

@@ -125,6 +125,30 @@ class AuthContext:
         return self.mode == "enforce"
 
 
+def authorize_request(ctx: AuthContext, request: Any, service: str,
+                      allowed: Collection[str], warn: Callable[[str], None]) -> str:
+    """'' when a signed service ``request`` (e.g. help_msgs/srv/Control) may be served, else
+    the refusal message (auth mode enforce only; warn serves it, off checks nothing).
+
+    Its signature must verify over ``service`` by one of ``allowed``; a failure is counted in
+    ``ctx.stats`` and reported through ``warn`` once per sender per minute. The one check of
+    the simulator's and the robots' ``~/control``.
+    """
+    if ctx.mode == "off" or ctx.verifier is None:
+        return ""
+    try:
+        verdict = ctx.verifier.verify(request, service, [str(s) for s in allowed])
+    except Exception as exc:  # noqa: BLE001 - a malformed request must not kill the node
+        verdict = auth.Verdict(False, "malformed", detail=str(exc)[:200])
+    if verdict.ok:
+        return ""
+    if ctx.stats.count(verdict):
+        warn(f"control request from {verdict.signer[:80] or 'an unsigned caller'} "
+             f"{'refused' if ctx.enforcing else 'accepted (auth warn)'}: "
+             f"{verdict.reason} {verdict.detail}".rstrip())
+    return f"not authorised: {verdict.reason}" if ctx.enforcing else ""
+
+
 def load_context(mode: str, keystore_dir: str, signer_id: str | None, **verifier_args
                  ) -> AuthContext:
     """Mode + keystore path -> AuthContext; KeystoreError/ValueError when unusable."""

@@ -10,7 +10,7 @@ pytest.importorskip("cryptography")
 
 from std_msgs.msg import String  # noqa: E402
 
-from help_common import secure_io  # noqa: E402
+from help_common import auth, secure_io  # noqa: E402
 from help_common.keystore import Keystore  # noqa: E402
 from help_common.qos import PROTOCOL_QOS, STATE_QOS  # noqa: E402
 from help_msgs.msg import HelpOffer  # noqa: E402
@@ -111,3 +111,29 @@ def test_auth_mode_parameter_takes_yaml_off_and_a_view(ros_node, tmp_path, value
             other.destroy_node()
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize("mode", ["enforce", "warn", "off"])
+def test_authorize_request_refuses_only_what_enforce_must(tmp_path, mode):
+    """The one check of the simulator's and the robots' signed ~/control."""
+    from help_msgs.srv import Control
+
+    store = Keystore.create(tmp_path / "ks", ["forklift_1", auth.OPERATOR_ID])
+    ctx = secure_io.load_context(mode, str(store.root), None)
+    operator = store.load_signer(auth.OPERATOR_ID)
+    robot = store.load_signer("forklift_1")
+    service = "/forklift_1/help_agent/control"
+    warnings: list[str] = []
+
+    def ask(signer) -> str:
+        request = Control.Request(command=Control.Request.RESET)
+        if signer is not None:
+            signer.sign(request, service)
+        return secure_io.authorize_request(ctx, request, service, [auth.OPERATOR_ID],
+                                           warnings.append)
+
+    assert ask(operator) == ""
+    for wrong in (robot, None):
+        refusal = ask(wrong)
+        assert refusal.startswith("not authorised") if mode == "enforce" else refusal == ""
+    assert bool(warnings) == (mode != "off")

@@ -67,6 +67,7 @@ from help_common.node_main import spin_node
 from help_common.qos import CAMERA_QOS, CLOCK_QOS, STATE_QOS, WORLD_QOS
 from help_common.secure_io import (
     auth_from_node,
+    authorize_request,
     make_signed_publisher,
     make_verified_subscription,
 )
@@ -332,22 +333,13 @@ class SimNode(Node):
     def _on_control(self, request: Control.Request, response: Control.Response
                     ) -> Control.Response:
         """The signed way to drive the simulator (the only one in auth mode enforce)."""
-        if self.auth.mode != "off" and self.auth.verifier is not None:
-            try:
-                allowed = [str(s) for s in self._p("control_signers")]
-                verdict = self.auth.verifier.verify(request, self._control_name, allowed)
-            except Exception as exc:  # noqa: BLE001 - a malformed request must not kill us
-                verdict = auth.Verdict(False, "malformed", detail=str(exc))
-            if not verdict.ok:
-                if self.auth.stats.count(verdict):
-                    self.get_logger().warning(
-                        f"control request from {verdict.signer[:80] or 'an unsigned caller'} "
-                        f"{'refused' if self.auth.enforcing else 'accepted (auth warn)'}: "
-                        f"{verdict.reason} {verdict.detail}".rstrip())
-                if self.auth.enforcing:
-                    response.success = False
-                    response.message = f"not authorised: {verdict.reason}"
-                    return response
+        refusal = authorize_request(self.auth, request, self._control_name,
+                                              self._p("control_signers"),
+                                              self.get_logger().warning)
+        if refusal:
+            response.success = False
+            response.message = refusal
+            return response
         command = int(request.command)
         if command == Control.Request.RESET:
             return self._on_reset(Trigger.Request(), response)
